@@ -1,0 +1,59 @@
+//! Pure maths for piezo-hil: hysteresis operators, linear dynamics, plant models and
+//! controllers. Nothing here does I/O, so the daemon (controllers, hysteresis inverses)
+//! and the plant simulator (plant models) share one implementation.
+//!
+//! Every controller implements [`Controller`], every plant [`Plant`]. Parameters are
+//! validated once, outside the real-time path; `step` never allocates, locks or blocks.
+#![deny(missing_docs)]
+
+/// What a controller sees at one sample instant.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CycleInput {
+    /// Time since the start of the experiment at this sample instant, s.
+    pub t: f64,
+    /// Reference value r(t).
+    pub r: f64,
+    /// Analytic first derivative of the reference, per second.
+    pub r_dot: f64,
+    /// Analytic second derivative of the reference, per second squared.
+    pub r_ddot: f64,
+    /// Measured plant output y(t).
+    pub y: f64,
+}
+
+/// One discrete-time controller, stepped once per sample period.
+///
+/// Implementations keep validated parameters apart from state, precompute their
+/// coefficients at construction, and never allocate, lock or block in [`Controller::step`].
+pub trait Controller: Send {
+    /// Short stable name, as used in experiment files.
+    fn name(&self) -> &'static str;
+    /// The sample period this controller was discretised for, s.
+    fn sample_period(&self) -> f64;
+    /// Computes the actuator command for this sample and advances the internal state.
+    fn step(&mut self, input: &CycleInput) -> f64;
+    /// Tells the controller that the actuator really received `u` this cycle (after
+    /// saturation, rate limiting or a missed-sample fallback), so integrators can avoid
+    /// wind-up. The default ignores it.
+    fn applied(&mut self, _u: f64) {}
+    /// Returns to the initial state (as after construction).
+    fn reset(&mut self);
+}
+
+/// One plant model advanced in discrete time by exactly one sample period per step,
+/// its input held constant over the period (zero-order hold).
+pub trait Plant: Send {
+    /// Short stable name of the model or preset.
+    fn name(&self) -> &'static str;
+    /// The sample period the model was discretised for, s.
+    fn sample_period(&self) -> f64;
+    /// The measured output at the current sample instant, with sensor noise and ADC
+    /// quantisation if configured. Each call draws new noise, so call it once per sample.
+    fn measure(&mut self) -> f64;
+    /// The noise-free output at the current sample instant.
+    fn true_output(&self) -> f64;
+    /// Advances by one sample period with input `u` held constant.
+    fn step(&mut self, u: f64);
+    /// Returns to the initial state (as after construction), including the noise seed.
+    fn reset(&mut self);
+}

@@ -1,0 +1,2 @@
+//! Real-time primitives shared by `hil-daemon` and `hil-jitter`.
+#![deny(missing_docs)]
