@@ -1,0 +1,165 @@
+//! The daemon's control service (iceoryx2 request-response): a client loads an
+//! experiment, starts and stops it and asks for its status. Texts travel inline as
+//! fixed-size UTF-8 buffers so the service needs no dynamic payloads.
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{FrameError, Header};
+
+/// Largest experiment file the control service carries, bytes.
+pub const MAX_EXPERIMENT_BYTES: usize = 16 * 1024;
+/// Largest answer text (an error message or a JSON summary), bytes.
+pub const MAX_ANSWER_BYTES: usize = 32 * 1024;
+
+/// Request: validate and load the experiment in `text` (TOML). Replaces a loaded one.
+pub const CONTROL_LOAD: u32 = 1;
+/// Request: start the loaded experiment.
+pub const CONTROL_START: u32 = 2;
+/// Request: stop the running experiment (outputs go safe, summary kept).
+pub const CONTROL_STOP: u32 = 3;
+/// Request: report state and progress; after a run, the answer text is its JSON summary.
+pub const CONTROL_STATUS: u32 = 4;
+/// Request: stop any experiment and end the daemon process.
+pub const CONTROL_SHUTDOWN: u32 = 5;
+
+/// Answer code: done.
+pub const ANSWER_OK: u32 = 0;
+/// Answer code: refused; the text says why.
+pub const ANSWER_REFUSED: u32 = 1;
+
+/// Daemon state: waiting, outputs safe, no experiment loaded.
+pub const STATE_IDLE: u32 = 1;
+/// Daemon state: an experiment is loaded and validated.
+pub const STATE_LOADED: u32 = 2;
+/// Daemon state: an experiment is running.
+pub const STATE_RUNNING: u32 = 3;
+/// Daemon state: the last experiment finished (its summary is available); idle otherwise.
+pub const STATE_FINISHED: u32 = 4;
+/// Daemon state: the last experiment ended in a fault (its summary says which); idle
+/// otherwise.
+pub const STATE_FAULTED: u32 = 5;
+
+/// Client → daemon.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("piezo_hil::ControlRequest.v1")]
+#[repr(C)]
+pub struct ControlRequest {
+    /// Common header; `seq` is the client's request counter.
+    pub header: Header,
+    /// One of the `CONTROL_*` commands.
+    pub command: u32,
+    /// Bytes used in `text`.
+    pub len: u32,
+    /// UTF-8 payload: the experiment TOML for [`CONTROL_LOAD`], empty otherwise.
+    pub text: [u8; MAX_EXPERIMENT_BYTES],
+}
+
+/// Daemon → client.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("piezo_hil::ControlAnswer.v1")]
+#[repr(C)]
+pub struct ControlAnswer {
+    /// Common header; `seq` echoes the request.
+    pub header: Header,
+    /// [`ANSWER_OK`] or [`ANSWER_REFUSED`].
+    pub code: u32,
+    /// One of the `STATE_*` values.
+    pub state: u32,
+    /// Cycles done in the current or last experiment.
+    pub cycles_done: u64,
+    /// Cycles the current or last experiment has in all.
+    pub cycles_total: u64,
+    /// Missed samples so far.
+    pub missed_samples: u64,
+    /// Overruns so far.
+    pub overruns: u64,
+    /// Bytes used in `text`.
+    pub len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// UTF-8: an error message, or the JSON summary of the last experiment.
+    pub text: [u8; MAX_ANSWER_BYTES],
+}
+
+/// A text does not fit its fixed buffer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("text of {len} bytes does not fit the {max}-byte buffer")]
+pub struct TextTooLong {
+    /// Length of the text.
+    pub len: usize,
+    /// The buffer size.
+    pub max: usize,
+}
+
+fn put_text(buf: &mut [u8], len: &mut u32, text: &str) -> Result<(), TextTooLong> {
+    if text.len() > buf.len() {
+        return Err(TextTooLong {
+            len: text.len(),
+            max: buf.len(),
+        });
+    }
+    buf[..text.len()].copy_from_slice(text.as_bytes());
+    *len = text.len() as u32;
+    Ok(())
+}
+
+fn get_text<'a>(frame: &'static str, buf: &'a [u8], len: u32) -> Result<&'a str, FrameError> {
+    let n = len as usize;
+    if n > buf.len() {
+        return Err(FrameError::ChannelCount {
+            frame,
+            field: "len",
+            found: len,
+            max: buf.len(),
+        });
+    }
+    core::str::from_utf8(&buf[..n]).map_err(|_| FrameError::UnknownKind {
+        frame,
+        field: "text (not UTF-8)",
+        found: len,
+    })
+}
+
+impl ControlRequest {
+    /// Writes `text` into the request.
+    pub fn set_text(&mut self, text: &str) -> Result<(), TextTooLong> {
+        put_text(&mut self.text, &mut self.len, text)
+    }
+
+    /// Validates the header and command and returns the text.
+    pub fn validated_text(&self) -> Result<&str, FrameError> {
+        const F: &str = "ControlRequest";
+        self.header.check(F)?;
+        if !(CONTROL_LOAD..=CONTROL_SHUTDOWN).contains(&self.command) {
+            return Err(FrameError::UnknownKind {
+                frame: F,
+                field: "command",
+                found: self.command,
+            });
+        }
+        get_text(F, &self.text, self.len)
+    }
+}
+
+impl ControlAnswer {
+    /// Writes `text` into the answer; an over-long text is cut at a character boundary
+    /// and marked, since an answer must always go out.
+    pub fn set_text_lossy(&mut self, text: &str) {
+        if put_text(&mut self.text, &mut self.len, text).is_err() {
+            const MARK: &str = "… [cut]";
+            let mut end = MAX_ANSWER_BYTES - MARK.len();
+            while !text.is_char_boundary(end) {
+                end -= 1;
+            }
+            self.text[..end].copy_from_slice(&text.as_bytes()[..end]);
+            self.text[end..end + MARK.len()].copy_from_slice(MARK.as_bytes());
+            self.len = (end + MARK.len()) as u32;
+        }
+    }
+
+    /// Validates the header and returns the text.
+    pub fn validated_text(&self) -> Result<&str, FrameError> {
+        const F: &str = "ControlAnswer";
+        self.header.check(F)?;
+        get_text(F, &self.text, self.len)
+    }
+}

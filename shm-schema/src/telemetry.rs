@@ -1,0 +1,50 @@
+//! One record per cycle from the daemon, for recorders and live views. The daemon
+//! publishes without waiting for anyone: a subscriber that falls behind loses records,
+//! and the gaps in [`Header::seq`] make every loss visible.
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::Header;
+
+/// Telemetry flag: the sample of this cycle did not arrive in time (fallback applied).
+pub const TELEMETRY_MISSED_SAMPLE: u32 = 1 << 0;
+/// Telemetry flag: this cycle started after its deadline had passed by a whole period.
+pub const TELEMETRY_OVERRUN: u32 = 1 << 1;
+/// Telemetry flag: the controller output was limited (saturation or rate limit).
+pub const TELEMETRY_LIMITED: u32 = 1 << 2;
+/// Telemetry flag: the loop is in its safe state.
+pub const TELEMETRY_SAFE: u32 = 1 << 3;
+
+/// One control cycle.
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("piezo_hil::Telemetry.v1")]
+#[repr(C)]
+pub struct Telemetry {
+    /// `seq` is the cycle number, `t_ref_ns` its deadline.
+    pub header: Header,
+    /// Experiment time of the cycle, s.
+    pub t: f64,
+    /// Reference.
+    pub r: f64,
+    /// Measured output.
+    pub y: f64,
+    /// Actuator command sent.
+    pub u: f64,
+    /// Tracking error r − y.
+    pub e: f64,
+    /// Wake-up latency: actual − scheduled start of the cycle, ns.
+    pub wake_latency_ns: u64,
+    /// Exchange round trip: sample request sent → sample received, ns.
+    pub exchange_ns: u64,
+    /// Controller compute time, ns.
+    pub compute_ns: u64,
+    /// Sample-to-actuation latency: sample taken by the I/O process → actuation sent, ns.
+    pub sample_to_actuation_ns: u64,
+    /// Overruns so far in this experiment.
+    pub overruns: u64,
+    /// Missed samples so far in this experiment.
+    pub missed_samples: u64,
+    /// `TELEMETRY_*` bits.
+    pub flags: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
