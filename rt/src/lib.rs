@@ -1,2 +1,13 @@
 //! Real-time primitives shared by `hil-daemon` and `hil-jitter`.
+//!
+//! The cycle-side pieces ([`clock`], [`hist::LatencyHistogram::record`]) never allocate,
+//! lock or do I/O; the setup-side pieces ([`setup`], writers/parsers, [`cyclictest`]) may.
 #![deny(missing_docs)]
+
+pub mod clock;
+pub mod setup;
+
+pub use clock::{monotonic_ns, sleep_until, sleep_until_spin, PeriodicClock};
+pub use setup::{
+    apply_current_thread, probe, MissingPrivilege, RtApplied, RtRequest, RtSetupError,
+};
