@@ -5,9 +5,11 @@
 #![deny(missing_docs)]
 
 pub mod clock;
+pub mod hist;
 pub mod setup;
 
 pub use clock::{monotonic_ns, sleep_until, sleep_until_spin, PeriodicClock};
+pub use hist::{LatencyHistogram, Percentiles};
 pub use setup::{
     apply_current_thread, probe, MissingPrivilege, RtApplied, RtRequest, RtSetupError,
 };
