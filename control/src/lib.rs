@@ -6,6 +6,19 @@
 //! validated once, outside the real-time path; `step` never allocates, locks or blocks.
 #![deny(missing_docs)]
 
+pub mod error;
+pub mod hysteresis;
+pub mod linear;
+pub mod metrics;
+pub mod pi_ff;
+pub mod plant;
+pub mod reference;
+pub mod rng;
+pub mod safety;
+pub mod sim;
+
+pub use error::ParamError;
+
 /// What a controller sees at one sample instant.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CycleInput {

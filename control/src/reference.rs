@@ -1,0 +1,235 @@
+//! Reference trajectories with analytic first and second derivatives.
+
+use std::f64::consts::{PI, TAU};
+
+use crate::error::{finite, non_negative, ParamError};
+
+/// A reference value and its analytic derivatives.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RefSample {
+    /// r(t).
+    pub r: f64,
+    /// dr/dt, per second.
+    pub r_dot: f64,
+    /// d²r/dt², per second squared.
+    pub r_ddot: f64,
+}
+
+/// One sine of a [`Waveform::SumOfSines`]: `amplitude · sin(2π·frequency·t + phase)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SineComponent {
+    /// Amplitude (peak), output units.
+    pub amplitude: f64,
+    /// Frequency, Hz.
+    pub frequency: f64,
+    /// Phase, rad.
+    pub phase: f64,
+}
+
+/// The shape of a periodic reference.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Waveform {
+    /// `sin θ`.
+    Sine,
+    /// A sum of sines, each with its own amplitude, frequency and phase (the reference's
+    /// own amplitude, frequency and phase are ignored).
+    SumOfSines(Vec<SineComponent>),
+    /// The triangle with the sine's peaks and zero crossings: `(2/π) asin(sin θ)`.
+    Triangle,
+    /// Rising ramp from −1 to 1 per period, 0 at `θ = 0`, dropping at `θ = π`.
+    Sawtooth,
+    /// Constant `offset` (amplitude ignored).
+    Constant,
+}
+
+/// `r(t) = offset + amplitude · shape(2π·frequency·t + phase)`.
+///
+/// Derivatives are analytic; at the kinks of triangle and sawtooth the one-sided value
+/// is returned and `r_ddot` is 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    waveform: Waveform,
+    amplitude: f64,
+    frequency: f64,
+    offset: f64,
+    phase: f64,
+}
+
+impl Reference {
+    /// A validated reference: finite values, amplitude and frequency `>= 0`.
+    pub fn new(
+        waveform: Waveform,
+        amplitude: f64,
+        frequency: f64,
+        offset: f64,
+        phase: f64,
+    ) -> Result<Self, ParamError> {
+        non_negative("amplitude", amplitude)?;
+        non_negative("frequency", frequency)?;
+        finite("offset", offset)?;
+        finite("phase", phase)?;
+        if let Waveform::SumOfSines(cs) = &waveform {
+            if cs.is_empty() {
+                return Err(ParamError::new("components", "must not be empty"));
+            }
+            for (i, c) in cs.iter().enumerate() {
+                let p = format!("components[{i}]");
+                non_negative("amplitude", c.amplitude).map_err(|e| e.within(&p))?;
+                non_negative("frequency", c.frequency).map_err(|e| e.within(&p))?;
+                finite("phase", c.phase).map_err(|e| e.within(&p))?;
+            }
+        }
+        Ok(Self {
+            waveform,
+            amplitude,
+            frequency,
+            offset,
+            phase,
+        })
+    }
+
+    /// `amplitude · sin(2π f t + phase) + offset`.
+    pub fn sine(
+        amplitude: f64,
+        frequency: f64,
+        offset: f64,
+        phase: f64,
+    ) -> Result<Self, ParamError> {
+        Self::new(Waveform::Sine, amplitude, frequency, offset, phase)
+    }
+
+    /// A constant.
+    pub fn constant(value: f64) -> Result<Self, ParamError> {
+        Self::new(Waveform::Constant, 0.0, 0.0, value, 0.0)
+    }
+
+    /// The waveform.
+    pub fn waveform(&self) -> &Waveform {
+        &self.waveform
+    }
+
+    /// The fundamental frequency, Hz (the lowest component of a sum of sines; 0 for a
+    /// constant), used to choose evaluation windows.
+    pub fn frequency(&self) -> f64 {
+        match &self.waveform {
+            Waveform::SumOfSines(cs) => cs
+                .iter()
+                .map(|c| c.frequency)
+                .filter(|&f| f > 0.0)
+                .reduce(f64::min)
+                .unwrap_or(0.0),
+            Waveform::Constant => 0.0,
+            _ => self.frequency,
+        }
+    }
+
+    /// The reference and its derivatives at time `t`. Never allocates.
+    pub fn eval(&self, t: f64) -> RefSample {
+        let w = TAU * self.frequency;
+        let theta = w * t + self.phase;
+        let a = self.amplitude;
+        let (r, r_dot, r_ddot) = match &self.waveform {
+            Waveform::Sine => {
+                let (s, c) = theta.sin_cos();
+                (a * s, a * w * c, -a * w * w * s)
+            }
+            Waveform::SumOfSines(cs) => {
+                let mut out = (0.0, 0.0, 0.0);
+                for c in cs {
+                    let wc = TAU * c.frequency;
+                    let (s, co) = (wc * t + c.phase).sin_cos();
+                    out.0 += c.amplitude * s;
+                    out.1 += c.amplitude * wc * co;
+                    out.2 -= c.amplitude * wc * wc * s;
+                }
+                out
+            }
+            Waveform::Triangle => {
+                // Position within the period, in [0, 1), 0 at the rising zero crossing.
+                let p = (theta / TAU).rem_euclid(1.0);
+                let slope = 4.0 * a * self.frequency;
+                if p < 0.25 {
+                    (4.0 * a * p, slope, 0.0)
+                } else if p < 0.75 {
+                    (a * (2.0 - 4.0 * p), -slope, 0.0)
+                } else {
+                    (a * (4.0 * p - 4.0), slope, 0.0)
+                }
+            }
+            Waveform::Sawtooth => {
+                let p = ((theta + PI) / TAU).rem_euclid(1.0);
+                (a * (2.0 * p - 1.0), 2.0 * a * self.frequency, 0.0)
+            }
+            Waveform::Constant => (0.0, 0.0, 0.0),
+        };
+        RefSample {
+            r: r + self.offset,
+            r_dot,
+            r_ddot,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn numeric_check(r: &Reference, t0: f64, t1: f64) {
+        let h = 1e-7;
+        let n = 997;
+        for k in 0..n {
+            let t = t0 + (t1 - t0) * k as f64 / n as f64;
+            let s = r.eval(t);
+            let (lo, hi) = (r.eval(t - h), r.eval(t + h));
+            let fd = (hi.r - lo.r) / (2.0 * h);
+            // Skip kinks, where the central difference straddles two slopes.
+            if (hi.r_dot - lo.r_dot).abs() > 1e-6 * (1.0 + s.r_dot.abs()) && s.r_ddot == 0.0 {
+                continue;
+            }
+            if (hi.r - lo.r).abs() > 1.0 {
+                continue; // sawtooth drop
+            }
+            assert!((fd - s.r_dot).abs() < 1e-4 * (1.0 + s.r_dot.abs()), "t={t}");
+            let fdd = (hi.r_dot - lo.r_dot) / (2.0 * h);
+            assert!(
+                (fdd - s.r_ddot).abs() < 1e-3 * (1.0 + s.r_ddot.abs()),
+                "t={t}"
+            );
+        }
+    }
+
+    #[test]
+    fn derivatives_match_finite_differences() {
+        numeric_check(&Reference::sine(25.0, 10.0, 1.0, 0.3).unwrap(), 0.0, 0.3);
+        let sos = Waveform::SumOfSines(vec![
+            SineComponent {
+                amplitude: 10.0,
+                frequency: 25.0,
+                phase: 0.0,
+            },
+            SineComponent {
+                amplitude: 5.0,
+                frequency: 50.0,
+                phase: 1.0,
+            },
+        ]);
+        numeric_check(&Reference::new(sos, 0.0, 0.0, 2.0, 0.0).unwrap(), 0.0, 0.1);
+        for w in [Waveform::Triangle, Waveform::Sawtooth] {
+            numeric_check(&Reference::new(w, 3.0, 5.0, -1.0, 0.2).unwrap(), 0.0, 0.5);
+        }
+    }
+
+    #[test]
+    fn triangle_and_sawtooth_shapes() {
+        let tri = Reference::new(Waveform::Triangle, 2.0, 1.0, 0.0, 0.0).unwrap();
+        assert!(tri.eval(0.0).r.abs() < 1e-12);
+        assert!((tri.eval(0.25).r - 2.0).abs() < 1e-12);
+        assert!((tri.eval(0.75).r + 2.0).abs() < 1e-12);
+        let saw = Reference::new(Waveform::Sawtooth, 2.0, 1.0, 0.0, 0.0).unwrap();
+        assert!(saw.eval(0.0).r.abs() < 1e-12);
+        assert!((saw.eval(0.49).r - 1.96).abs() < 1e-9);
+        assert!((saw.eval(0.51).r + 1.96).abs() < 1e-9);
+        assert_eq!(Reference::constant(4.0).unwrap().eval(3.0).r, 4.0);
+        assert!(Reference::sine(-1.0, 1.0, 0.0, 0.0).is_err());
+    }
+}
