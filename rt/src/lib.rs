@@ -6,6 +6,7 @@
 
 pub mod alloc_counter;
 pub mod clock;
+pub mod cyclictest;
 pub mod hist;
 pub mod setup;
 
