@@ -16,6 +16,7 @@ pub mod reference;
 pub mod rng;
 pub mod safety;
 pub mod sim;
+pub mod spec;
 
 pub use error::ParamError;
 
