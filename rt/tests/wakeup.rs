@@ -1,0 +1,87 @@
+//! Wake-up latency of a 1 ms `sleep_until` loop, with and without SCHED_FIFO, beside
+//! cyclictest on the same core and priority. Prints percentiles; asserts only counts and
+//! non-negativity (the machine is shared: no wall-clock upper bounds).
+
+use hil_rt::cyclictest::{self, CyclictestConfig};
+use hil_rt::setup::{allowed_cpus, apply_current_thread, probe, RtRequest};
+use hil_rt::wakeup::{measure_wakeups, WakeupConfig};
+use hil_rt::LatencyHistogram;
+
+const PERIOD_NS: u64 = 1_000_000;
+const CYCLES: u64 = 2000;
+const PRIORITY: i32 = 80;
+
+fn measure_on_thread(req: RtRequest) -> LatencyHistogram {
+    std::thread::spawn(move || {
+        apply_current_thread(&req).expect("probe said this is possible");
+        let mut h = LatencyHistogram::new();
+        let r = measure_wakeups(
+            &WakeupConfig {
+                period_ns: PERIOD_NS,
+                cycles: CYCLES,
+                spin_ns: None,
+            },
+            &mut h,
+        );
+        assert_eq!(r.cycles, CYCLES);
+        assert_eq!(h.len(), CYCLES);
+        let p = h.percentiles();
+        assert!(p.min <= p.p50 && p.p50 <= p.p99 && p.p99 <= p.max);
+        h
+    })
+    .join()
+    .unwrap()
+}
+
+fn cyclictest_beside(label: &str, priority: Option<i32>, cpu: Option<usize>) {
+    let cfg = CyclictestConfig {
+        priority,
+        cpu,
+        interval_us: (PERIOD_NS / 1000) as u32,
+        loops: Some(CYCLES),
+        histogram_us: 10_000,
+        mlock: priority.is_some(),
+        ..CyclictestConfig::default()
+    };
+    match cyclictest::run(&cfg) {
+        Ok(r) => println!("{label:<28} {}", r.percentiles),
+        Err(e) => println!("{label:<28} skipped: {e}"),
+    }
+}
+
+#[test]
+fn wakeup_latency_1ms_sched_other() {
+    let h = measure_on_thread(RtRequest::default());
+    println!("{:<28} {}", "sleep_until SCHED_OTHER", h.percentiles());
+    cyclictest_beside("cyclictest SCHED_OTHER", None, None);
+}
+
+#[test]
+fn wakeup_latency_1ms_sched_fifo_pinned() {
+    let cpu = *allowed_cpus().last().expect("an allowed cpu");
+    let req = RtRequest {
+        lock_memory: true,
+        prefault_stack_bytes: 256 * 1024,
+        prefault_heap_bytes: 0,
+        priority: Some(PRIORITY),
+        cpu: Some(cpu),
+    };
+    let missing = probe(&req);
+    if !missing.is_empty() {
+        for m in missing {
+            println!("skipped: {m}");
+        }
+        return;
+    }
+    let h = measure_on_thread(req);
+    println!(
+        "{:<28} {}",
+        format!("sleep_until FIFO{PRIORITY} cpu{cpu}"),
+        h.percentiles()
+    );
+    cyclictest_beside(
+        &format!("cyclictest FIFO{PRIORITY} cpu{cpu}"),
+        Some(PRIORITY),
+        Some(cpu),
+    );
+}
