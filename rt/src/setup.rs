@@ -138,9 +138,12 @@ fn soft_limit(resource: Resource) -> Limit {
     }
 }
 
-/// Effective capability mask from `/proc/self/status` (`None` if unreadable).
+/// Effective capability mask of the calling thread (`None` if unreadable).
 fn cap_effective() -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    // Capabilities are per thread; /proc/self is the thread-group leader.
+    let status = std::fs::read_to_string("/proc/thread-self/status")
+        .or_else(|_| std::fs::read_to_string("/proc/self/status"))
+        .ok()?;
     let hex = status.lines().find_map(|l| l.strip_prefix("CapEff:"))?;
     u64::from_str_radix(hex.trim(), 16).ok()
 }
@@ -522,6 +525,27 @@ fn priority_hint(p: i32) -> String {
     }
 }
 
+/// Timer slack of the calling thread in ns (`PR_GET_TIMERSLACK`).
+pub fn timer_slack_ns() -> u64 {
+    // SAFETY: PR_GET_TIMERSLACK takes no pointers.
+    let r = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    r.max(0) as u64
+}
+
+/// Sets the calling thread's timer slack (`PR_SET_TIMERSLACK`; 0 restores the default).
+///
+/// SCHED_OTHER sleeps may be extended by the slack (50 µs by default) so the kernel can
+/// batch wake-ups; SCHED_FIFO threads ignore it. Lower it for `--no-rt` runs.
+pub fn set_timer_slack_ns(ns: u64) -> Result<(), Errno> {
+    // SAFETY: PR_SET_TIMERSLACK takes a plain integer.
+    let r = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(Errno::last())
+    }
+}
+
 /// Current scheduling policy and priority of the calling thread (for tests and reports).
 pub fn current_sched() -> (i32, i32) {
     let mut policy = 0;
@@ -651,6 +675,63 @@ mod tests {
             assert!(a.memory_locked);
             assert_eq!(a.priority, Some(10));
             assert_eq!(current_sched(), (libc::SCHED_FIFO, 10));
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn unprivileged_thread_gets_a_clear_refusal() {
+        let req = RtRequest {
+            priority: Some(80),
+            ..RtRequest::default()
+        };
+        std::thread::spawn(move || {
+            // SAFETY: geteuid has no preconditions.
+            if unsafe { libc::geteuid() } == 0 {
+                // Raw syscall: only this thread drops to nobody (glibc's setresuid would
+                // change every thread of the test binary). Effective caps go with euid 0.
+                // SAFETY: plain integer arguments.
+                let rc = unsafe { libc::syscall(libc::SYS_setresuid, 65534, 65534, 65534) };
+                if rc != 0 {
+                    println!(
+                        "skipped: cannot drop privileges in a thread ({})",
+                        Errno::last()
+                    );
+                    return;
+                }
+            }
+            let missing = probe(&req);
+            let Some(m) = missing
+                .iter()
+                .find(|m| matches!(m, MissingPrivilege::RtPriority { .. }))
+            else {
+                println!("skipped: RLIMIT_RTPRIO allows priority 80 even unprivileged");
+                return;
+            };
+            assert!(
+                m.to_string()
+                    .contains("needs CAP_SYS_NICE or RLIMIT_RTPRIO >= 80"),
+                "{m}"
+            );
+            let err = apply_current_thread(&req).unwrap_err();
+            let text = err.to_string();
+            assert!(
+                text.starts_with("SCHED_FIFO priority 80 refused (EPERM"),
+                "{text}"
+            );
+            assert!(text.contains("LimitRTPRIO=80"), "{text}");
+            println!("refusal reads: {text}");
+        })
+        .join()
+        .unwrap();
+    }
+
+    #[test]
+    fn timer_slack_is_settable() {
+        std::thread::spawn(|| {
+            set_timer_slack_ns(1_000).unwrap();
+            assert_eq!(timer_slack_ns(), 1_000);
         })
         .join()
         .unwrap();

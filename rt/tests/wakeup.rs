@@ -3,7 +3,7 @@
 //! non-negativity (the machine is shared: no wall-clock upper bounds).
 
 use hil_rt::cyclictest::{self, CyclictestConfig};
-use hil_rt::setup::{allowed_cpus, apply_current_thread, probe, RtRequest};
+use hil_rt::setup::{allowed_cpus, apply_current_thread, probe, set_timer_slack_ns, RtRequest};
 use hil_rt::wakeup::{measure_wakeups, WakeupConfig};
 use hil_rt::LatencyHistogram;
 
@@ -11,9 +11,12 @@ const PERIOD_NS: u64 = 1_000_000;
 const CYCLES: u64 = 2000;
 const PRIORITY: i32 = 80;
 
-fn measure_on_thread(req: RtRequest) -> LatencyHistogram {
+fn measure_on_thread(req: RtRequest, slack_ns: Option<u64>) -> LatencyHistogram {
     std::thread::spawn(move || {
         apply_current_thread(&req).expect("probe said this is possible");
+        if let Some(ns) = slack_ns {
+            set_timer_slack_ns(ns).unwrap();
+        }
         let mut h = LatencyHistogram::new();
         let r = measure_wakeups(
             &WakeupConfig {
@@ -51,8 +54,11 @@ fn cyclictest_beside(label: &str, priority: Option<i32>, cpu: Option<usize>) {
 
 #[test]
 fn wakeup_latency_1ms_sched_other() {
-    let h = measure_on_thread(RtRequest::default());
+    let h = measure_on_thread(RtRequest::default(), None);
     println!("{:<28} {}", "sleep_until SCHED_OTHER", h.percentiles());
+    // Default 50 us timer slack pads SCHED_OTHER sleeps; show the difference.
+    let h = measure_on_thread(RtRequest::default(), Some(1));
+    println!("{:<28} {}", "sleep_until OTHER slack=1ns", h.percentiles());
     cyclictest_beside("cyclictest SCHED_OTHER", None, None);
 }
 
@@ -73,7 +79,7 @@ fn wakeup_latency_1ms_sched_fifo_pinned() {
         }
         return;
     }
-    let h = measure_on_thread(req);
+    let h = measure_on_thread(req, None);
     println!(
         "{:<28} {}",
         format!("sleep_until FIFO{PRIORITY} cpu{cpu}"),
