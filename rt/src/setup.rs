@@ -546,6 +546,33 @@ pub fn set_timer_slack_ns(ns: u64) -> Result<(), Errno> {
     }
 }
 
+/// Keeps a PM QoS CPU latency request (`/dev/cpu_dma_latency`) in force while alive.
+///
+/// Deep idle states add tens of microseconds to a wake-up; cyclictest holds 0 µs for its
+/// whole run, so a fair comparison (and the daemon) should hold it too. The request is
+/// dropped by the kernel when the file is closed.
+#[derive(Debug)]
+pub struct CpuLatencyGuard {
+    _file: std::fs::File,
+    /// The latency bound requested, µs.
+    pub max_latency_us: i32,
+}
+
+/// Asks the kernel to keep CPU wake-up latency at or below `max_latency_us` (0: stay out of
+/// idle states). Needs write access to `/dev/cpu_dma_latency` (root by default).
+pub fn hold_cpu_latency(max_latency_us: i32) -> std::io::Result<CpuLatencyGuard> {
+    use std::io::Write;
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    // The device takes a raw native-endian s32.
+    file.write_all(&max_latency_us.to_ne_bytes())?;
+    Ok(CpuLatencyGuard {
+        _file: file,
+        max_latency_us,
+    })
+}
+
 /// Current scheduling policy and priority of the calling thread (for tests and reports).
 pub fn current_sched() -> (i32, i32) {
     let mut policy = 0;
@@ -725,6 +752,14 @@ mod tests {
         })
         .join()
         .unwrap();
+    }
+
+    #[test]
+    fn cpu_latency_request_when_permitted() {
+        match hold_cpu_latency(0) {
+            Ok(g) => assert_eq!(g.max_latency_us, 0),
+            Err(e) => println!("skipped: /dev/cpu_dma_latency not writable: {e}"),
+        }
     }
 
     #[test]
