@@ -2,6 +2,7 @@
 //! can put our wake-up latency beside cyclictest's, measured in the same run.
 
 use std::io::ErrorKind;
+use std::path::PathBuf;
 use std::process::Command;
 
 use serde::{Deserialize, Serialize};
@@ -123,15 +124,33 @@ pub enum CyclictestError {
     NoThread,
 }
 
-/// Whether `binary` can be started at all.
+/// Finds `binary` like `execvp` would, or `None` if it is nowhere.
+///
+/// Done by hand because `execvp` reports EACCES, not ENOENT, when some `PATH` directory is
+/// unreadable, which would turn "not installed" into a confusing permission error.
+pub fn resolve(binary: &str) -> Option<PathBuf> {
+    if binary.contains('/') {
+        let p = PathBuf::from(binary);
+        return p.is_file().then_some(p);
+    }
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(binary))
+        .find(|p| p.is_file())
+}
+
+/// Whether `binary` is installed.
 pub fn available(binary: &str) -> bool {
-    Command::new(binary).arg("--help").output().is_ok()
+    resolve(binary).is_some()
 }
 
 /// Runs cyclictest to completion (blocking for `loops * interval` or `duration`).
 pub fn run(cfg: &CyclictestConfig) -> Result<CyclictestRun, CyclictestError> {
     let args = cfg.args();
-    let out = Command::new(&cfg.binary)
+    let program = resolve(&cfg.binary).ok_or_else(|| CyclictestError::NotFound {
+        binary: cfg.binary.clone(),
+    })?;
+    let out = Command::new(program)
         .args(&args)
         .output()
         .map_err(|source| match source.kind() {
@@ -207,7 +226,17 @@ mod tests {
             println!("skipped: cyclictest is not installed");
             return;
         }
-        let r = run(&cfg).unwrap();
+        let r = match run(&cfg) {
+            Ok(r) => r,
+            // cyclictest sets a scheduling policy even for -p0 and refuses without privilege.
+            Err(CyclictestError::Failed { stderr, .. })
+                if stderr.contains("capabilities") || stderr.contains("ermission") =>
+            {
+                println!("skipped: cyclictest lacks privileges here: {stderr}");
+                return;
+            }
+            Err(e) => panic!("{e}"),
+        };
         assert_eq!(r.percentiles.count, 200);
         assert!(r.percentiles.min <= r.percentiles.p50);
         assert!(r.percentiles.p50 <= r.percentiles.max || r.percentiles.saturated > 0);
