@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod pi_ff;
 pub mod plant;
 pub mod reference;
+pub mod reproduce;
 pub mod rng;
 pub mod safety;
 pub mod sim;

@@ -261,6 +261,22 @@ impl DiscreteSs {
         &self.x
     }
 
+    /// `(Ad, Bd, Cd, Dd)` as nalgebra values, for analysis off the real-time path.
+    pub fn matrices(&self) -> (DMatrix<f64>, DVector<f64>, RowDVector<f64>, f64) {
+        (
+            DMatrix::from_row_slice(self.n, self.n, &self.a),
+            DVector::from_column_slice(&self.b),
+            RowDVector::from_row_slice(&self.c),
+            self.d,
+        )
+    }
+
+    /// Overwrites the state (e.g. to start from an operating point); `x` must have
+    /// [`DiscreteSs::order`] entries.
+    pub fn set_state(&mut self, x: &[f64]) {
+        self.x.copy_from_slice(x);
+    }
+
     /// Zeroes the state.
     pub fn reset(&mut self) {
         self.x.fill(0.0);

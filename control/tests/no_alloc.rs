@@ -1,0 +1,111 @@
+//! Every real-time `step` and `Reference::eval` must not allocate. A counting global
+//! allocator (per thread, so the test harness's other threads do not interfere) checks it
+//! over 100 000+ steps.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use hil_control::spec::{ControllerSpec, PlantSpec, ReferenceSpec};
+use hil_control::{Controller, CycleInput, Plant};
+
+struct Counting;
+
+thread_local! {
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // try_with: the slot may be gone while a thread is being torn down.
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> u64 {
+    ALLOCS.with(|c| c.get())
+}
+
+const STEPS: usize = 120_000;
+const TS: f64 = 2e-5;
+
+fn references() -> Vec<ReferenceSpec> {
+    [
+        "kind = \"sine\"\namplitude = 25.0\nfrequency = 50.0",
+        "kind = \"sum-of-sines\"\ncomponents = [{ amplitude = 10.0, frequency = 25.0 }, { amplitude = 5.0, frequency = 50.0 }]",
+        "kind = \"triangle\"\namplitude = 20.0\nfrequency = 5.0",
+        "kind = \"sawtooth\"\namplitude = 20.0\nfrequency = 5.0",
+        "kind = \"constant\"\nvalue = 3.0",
+    ]
+    .iter()
+    .map(|s| toml::from_str(s).unwrap())
+    .collect()
+}
+
+fn controllers() -> Vec<Box<dyn Controller>> {
+    [
+        "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"",
+        "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"\noutput_min = -1.0\noutput_max = 1.0\nslew_limit = 1000.0",
+        "kind = \"pi-ff\"\nkp = 0.5\nki = 10.0\nintegrator = \"forward-euler\"",
+    ]
+    .iter()
+    .map(|s| toml::from_str::<ControllerSpec>(s).unwrap().build(TS).unwrap())
+    .collect()
+}
+
+fn plants() -> Vec<Box<dyn Plant>> {
+    [
+        "kind = \"nano-op65\"\nweight_perturbation = 0.15",
+        "kind = \"nano-op65\"\nnoise_std = 0.01\nadc_bits = 16\nadc_range = [-50.0, 50.0]\nseed = 4",
+        "kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]\nnoise_std = 0.001",
+    ]
+    .iter()
+    .map(|s| toml::from_str::<PlantSpec>(s).unwrap().build(TS).unwrap())
+    .collect()
+}
+
+#[test]
+fn steps_and_eval_do_not_allocate() {
+    let refs: Vec<_> = references().iter().map(|s| s.build().unwrap()).collect();
+    let mut ctrls = controllers();
+    let mut plants = plants();
+    let before = allocations();
+    let mut sink = 0.0;
+    for k in 0..STEPS {
+        let t = k as f64 * TS;
+        for r in &refs {
+            sink += r.eval(t).r_ddot;
+        }
+        for (i, c) in ctrls.iter_mut().enumerate() {
+            let p = &mut plants[i];
+            let rs = refs[i].eval(t);
+            let y = p.measure();
+            let u = c.step(&CycleInput {
+                t,
+                r: rs.r,
+                r_dot: rs.r_dot,
+                r_ddot: rs.r_ddot,
+                y,
+            });
+            c.applied(u);
+            p.step(u);
+            sink += p.true_output();
+        }
+    }
+    let counted = allocations() - before;
+    assert!(sink.is_finite());
+    assert_eq!(counted, 0, "{counted} allocations in {STEPS} cycles");
+    // The counter itself works.
+    let v = std::hint::black_box(vec![1u8; 16]);
+    assert!(allocations() > before, "{v:?}");
+}
