@@ -1,1 +1,24 @@
-//! placeholder
+//! The iceoryx2 side of the piezo-hil contract, one module per role, in the manner of
+//! iceoryx2's examples. The daemon uses [`DaemonLink`]; every I/O process (plant simulator,
+//! DAQ driver) uses [`IoLink`], so none of them can speak a dialect of its own.
+//!
+//! All ports poll: nothing here blocks or waits. Frames are copied in and out of the
+//! loaned shared-memory chunks (they are a few hundred bytes), so callers never hold a
+//! loan across a cycle.
+#![deny(missing_docs)]
+
+mod control;
+mod daemon_link;
+mod duplex;
+mod endpoint;
+mod error;
+mod io_link;
+mod telemetry;
+
+pub use control::{empty_answer, ControlCallError, ControlClient, ControlServer};
+pub use daemon_link::DaemonLink;
+pub use duplex::Duplex;
+pub use endpoint::Endpoint;
+pub use error::ExchangeError;
+pub use io_link::IoLink;
+pub use telemetry::{TelemetryPublisher, TelemetrySubscriber};

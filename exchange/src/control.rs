@@ -1,0 +1,220 @@
+use core::time::Duration;
+use std::time::Instant;
+
+use iceoryx2::port::client::Client;
+use iceoryx2::port::server::Server;
+use iceoryx2::prelude::*;
+use shm_schema::{
+    ControlAnswer, ControlRequest, FrameError, Header, ANSWER_OK, MAX_ANSWER_BYTES,
+    MAX_EXPERIMENT_BYTES,
+};
+
+use crate::endpoint::port_error;
+use crate::{Endpoint, ExchangeError};
+
+fn factory(
+    ep: &Endpoint,
+) -> Result<
+    iceoryx2::service::port_factory::request_response::PortFactory<
+        ipc::Service,
+        ControlRequest,
+        (),
+        ControlAnswer,
+        (),
+    >,
+    ExchangeError,
+> {
+    let name = ep.names().control();
+    let service: ServiceName = name
+        .as_str()
+        .try_into()
+        .map_err(|e| ExchangeError::Service {
+            service: name.clone(),
+            detail: format!("{e:?}"),
+        })?;
+    ep.node()
+        .service_builder(&service)
+        .request_response::<ControlRequest, ControlAnswer>()
+        .max_servers(1)
+        .max_clients(8)
+        .open_or_create()
+        .map_err(|e| {
+            let detail = format!("{e:?}");
+            if detail.contains("Incompatible") {
+                ExchangeError::IncompatibleSchema {
+                    service: name.clone(),
+                    detail,
+                }
+            } else {
+                ExchangeError::Service {
+                    service: name.clone(),
+                    detail,
+                }
+            }
+        })
+}
+
+/// The daemon's end of the control service. Runs in a non-real-time thread.
+pub struct ControlServer {
+    server: Server<ipc::Service, ControlRequest, (), ControlAnswer, ()>,
+}
+
+impl ControlServer {
+    /// Opens the control service as its only server.
+    pub fn open(ep: &Endpoint) -> Result<Self, ExchangeError> {
+        let server = factory(ep)?.server_builder().create().map_err(|e| {
+            port_error(
+                "control server (is another hil-daemon running for this rig?)",
+                ep.names().control(),
+                e,
+            )
+        })?;
+        Ok(Self { server })
+    }
+
+    /// Answers every waiting request with `handle`; returns how many were handled.
+    pub fn serve(
+        &self,
+        mut handle: impl FnMut(&ControlRequest, &mut ControlAnswer),
+    ) -> Result<usize, ExchangeError> {
+        let mut n = 0;
+        loop {
+            let active = match self.server.receive() {
+                Ok(Some(a)) => a,
+                Ok(None) => return Ok(n),
+                Err(_) => {
+                    return Err(ExchangeError::Receive {
+                        service: "control",
+                        detail: "receive failed",
+                    })
+                }
+            };
+            let request = active.payload();
+            let mut answer = Box::new(empty_answer(request.header.seq));
+            handle(request, &mut answer);
+            let response = active.loan_uninit().map_err(|_| ExchangeError::Send {
+                service: "control",
+                detail: "loan failed",
+            })?;
+            response
+                .write_payload(*answer)
+                .send()
+                .map_err(|_| ExchangeError::Send {
+                    service: "control",
+                    detail: "send failed",
+                })?;
+            n += 1;
+        }
+    }
+}
+
+/// An answer with no text, for the request numbered `seq`.
+pub fn empty_answer(seq: u64) -> ControlAnswer {
+    ControlAnswer {
+        header: Header::new(seq, 0, 0),
+        code: ANSWER_OK,
+        state: 0,
+        cycles_done: 0,
+        cycles_total: 0,
+        missed_samples: 0,
+        overruns: 0,
+        len: 0,
+        reserved: 0,
+        text: [0; MAX_ANSWER_BYTES],
+    }
+}
+
+/// A client of the daemon's control service (the `hil` CLI, tests).
+pub struct ControlClient {
+    client: Client<ipc::Service, ControlRequest, (), ControlAnswer, ()>,
+    seq: u64,
+}
+
+/// Why a control request got no usable answer.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlCallError {
+    /// Transport failure.
+    #[error(transparent)]
+    Exchange(#[from] ExchangeError),
+    /// No daemon answered in time.
+    #[error(
+        "no answer from hil-daemon on {service:?} within {timeout:?}: is it running for this rig?"
+    )]
+    Timeout {
+        /// Service name.
+        service: String,
+        /// How long we waited.
+        timeout: Duration,
+    },
+    /// The answer was malformed.
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+    /// The text does not fit.
+    #[error(transparent)]
+    TooLong(#[from] shm_schema::TextTooLong),
+}
+
+impl ControlClient {
+    /// Opens the control service as a client.
+    pub fn open(ep: &Endpoint) -> Result<Self, ExchangeError> {
+        let client = factory(ep)?
+            .client_builder()
+            .create()
+            .map_err(|e| port_error("control client", ep.names().control(), e))?;
+        Ok(Self { client, seq: 0 })
+    }
+
+    /// Sends `command` with `text` and waits up to `timeout` for the answer.
+    pub fn call(
+        &mut self,
+        ep: &Endpoint,
+        command: u32,
+        text: &str,
+        timeout: Duration,
+    ) -> Result<Box<ControlAnswer>, ControlCallError> {
+        self.seq += 1;
+        let mut request = Box::new(ControlRequest {
+            header: Header::new(self.seq, 0, 0),
+            command,
+            len: 0,
+            text: [0; MAX_EXPERIMENT_BYTES],
+        });
+        request.set_text(text)?;
+        let loan = self.client.loan_uninit().map_err(|_| ExchangeError::Send {
+            service: "control",
+            detail: "loan failed",
+        })?;
+        let pending = loan
+            .write_payload(*request)
+            .send()
+            .map_err(|_| ExchangeError::Send {
+                service: "control",
+                detail: "send failed",
+            })?;
+        let start = Instant::now();
+        loop {
+            match pending.receive() {
+                Ok(Some(answer)) => {
+                    let answer = Box::new(*answer.payload());
+                    answer.validated_text()?;
+                    return Ok(answer);
+                }
+                Ok(None) => {}
+                Err(_) => {
+                    return Err(ExchangeError::Receive {
+                        service: "control",
+                        detail: "receive failed",
+                    }
+                    .into())
+                }
+            }
+            if start.elapsed() > timeout {
+                return Err(ControlCallError::Timeout {
+                    service: ep.names().control(),
+                    timeout,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
