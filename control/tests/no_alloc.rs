@@ -1,40 +1,13 @@
-//! Every real-time `step` and `Reference::eval` must not allocate. A counting global
-//! allocator (per thread, so the test harness's other threads do not interfere) checks it
-//! over 100 000+ steps.
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+//! Every real-time `step` and `Reference::eval` must not allocate, checked with the
+//! project's counting allocator over 100 000+ cycles (counted per thread, so the test
+//! harness's other threads do not interfere).
 
 use hil_control::spec::{ControllerSpec, PlantSpec, ReferenceSpec};
 use hil_control::{Controller, CycleInput, Plant};
-
-struct Counting;
-
-thread_local! {
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        // try_with: the slot may be gone while a thread is being torn down.
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> u64 {
-    ALLOCS.with(|c| c.get())
-}
+static GLOBAL: CountingAllocator = CountingAllocator::new();
 
 const STEPS: usize = 120_000;
 const TS: f64 = 2e-5;
@@ -79,33 +52,32 @@ fn steps_and_eval_do_not_allocate() {
     let refs: Vec<_> = references().iter().map(|s| s.build().unwrap()).collect();
     let mut ctrls = controllers();
     let mut plants = plants();
-    let before = allocations();
-    let mut sink = 0.0;
-    for k in 0..STEPS {
-        let t = k as f64 * TS;
-        for r in &refs {
-            sink += r.eval(t).r_ddot;
+    assert!(is_installed());
+    let (sink, counts) = count_in_this_thread(|| {
+        let mut sink = 0.0;
+        for k in 0..STEPS {
+            let t = k as f64 * TS;
+            for r in &refs {
+                sink += r.eval(t).r_ddot;
+            }
+            for (i, c) in ctrls.iter_mut().enumerate() {
+                let p = &mut plants[i];
+                let rs = refs[i].eval(t);
+                let y = p.measure();
+                let u = c.step(&CycleInput {
+                    t,
+                    r: rs.r,
+                    r_dot: rs.r_dot,
+                    r_ddot: rs.r_ddot,
+                    y,
+                });
+                c.applied(u);
+                p.step(u);
+                sink += p.true_output();
+            }
         }
-        for (i, c) in ctrls.iter_mut().enumerate() {
-            let p = &mut plants[i];
-            let rs = refs[i].eval(t);
-            let y = p.measure();
-            let u = c.step(&CycleInput {
-                t,
-                r: rs.r,
-                r_dot: rs.r_dot,
-                r_ddot: rs.r_ddot,
-                y,
-            });
-            c.applied(u);
-            p.step(u);
-            sink += p.true_output();
-        }
-    }
-    let counted = allocations() - before;
+        sink
+    });
     assert!(sink.is_finite());
-    assert_eq!(counted, 0, "{counted} allocations in {STEPS} cycles");
-    // The counter itself works.
-    let v = std::hint::black_box(vec![1u8; 16]);
-    assert!(allocations() > before, "{v:?}");
+    assert!(counts.is_zero(), "{counts:?} in {STEPS} cycles");
 }
