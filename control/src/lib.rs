@@ -4,6 +4,13 @@
 //!
 //! Every controller implements [`Controller`], every plant [`Plant`]. Parameters are
 //! validated once, outside the real-time path; `step` never allocates, locks or blocks.
+//!
+//! - [`hysteresis`]: play and Prandtl–Ishlinskii operators, analytic inverse.
+//! - [`linear`]: SISO state space, exact ZOH and Tustin discretisation.
+//! - [`plant`], [`pi_ff`], [`safety`]: plant models, the chapter 3 controller, limits.
+//! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
+//! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
+//!   results (Edardar Table 3.1) as functions.
 #![deny(missing_docs)]
 
 pub mod error;

@@ -268,6 +268,20 @@ mod tests {
         }
     }
 
+    #[test]
+    fn inverse_thresholds_are_the_loading_curve_at_the_forward_thresholds() {
+        let op = PiOperator::new(&THRESHOLDS, &WEIGHTS, ThresholdConvention::FullWidth).unwrap();
+        let inv = PiInverse::new(&op);
+        let r = inv.thresholds();
+        assert_eq!(r[0], 0.0);
+        assert!((r[1] - 5.88 * 0.63).abs() < 1e-12);
+        assert!((r[2] - (5.88 * 1.27 + 1.58 * (1.27 - 0.63))).abs() < 1e-12);
+        assert_eq!(
+            inv.as_operator().convention(),
+            ThresholdConvention::FullWidth
+        );
+    }
+
     /// Sines of decreasing amplitude, a second sine, then a random walk: exercises minor
     /// loops, wiping out and the largest thresholds.
     fn varied_input(n: usize) -> Vec<f64> {
