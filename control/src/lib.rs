@@ -8,6 +8,8 @@
 //! - [`hysteresis`]: play and Prandtl–Ishlinskii operators, analytic inverse.
 //! - [`linear`]: SISO state space, exact ZOH and Tustin discretisation.
 //! - [`plant`], [`pi_ff`], [`safety`]: plant models, the chapter 3 controller, limits.
+//! - [`tf_controller`]: any linear controller from a transfer function or matrices
+//!   (also the chapter 5 H∞ preset).
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
 //! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
 //!   results (Edardar Table 3.1) as functions.
@@ -25,6 +27,7 @@ pub mod rng;
 pub mod safety;
 pub mod sim;
 pub mod spec;
+pub mod tf_controller;
 
 pub use error::ParamError;
 

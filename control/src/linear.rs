@@ -2,7 +2,7 @@
 //! or a transfer function, and its discretisation (exact zero-order hold for plants,
 //! Tustin for controllers) into a [`DiscreteSs`] whose `step` never allocates.
 
-use nalgebra::{DMatrix, DVector, RowDVector};
+use nalgebra::{Complex, DMatrix, DVector, RowDVector};
 
 use crate::error::{finite, sample_period, ParamError};
 
@@ -112,6 +112,27 @@ impl ContinuousSs {
         &self.a
     }
 
+    /// The `B` matrix.
+    pub fn b(&self) -> &DVector<f64> {
+        &self.b
+    }
+
+    /// The `C` matrix.
+    pub fn c(&self) -> &RowDVector<f64> {
+        &self.c
+    }
+
+    /// The feedthrough `D`.
+    pub fn d(&self) -> f64 {
+        self.d
+    }
+
+    /// `C (jω I − A)^{-1} B + D` at `omega` rad/s, or `None` at a pole. For analysis off
+    /// the real-time path (allocates).
+    pub fn frequency_response(&self, omega: f64) -> Option<Complex<f64>> {
+        response(&self.a, &self.b, &self.c, self.d, Complex::new(0.0, omega))
+    }
+
     /// Exact zero-order-hold discretisation: `exp([[A, B], [0, 0]] T)`.
     pub fn zoh(&self, ts: f64) -> Result<DiscreteSs, ParamError> {
         sample_period("ts", ts)?;
@@ -145,6 +166,28 @@ impl ContinuousSs {
         let dd = self.d + (&cd * &self.b)[0] * 0.5 * ts;
         DiscreteSs::from_parts(&ad, bd.as_slice(), cd.as_slice(), dd, ts)
     }
+}
+
+/// `c (p I − a)^{-1} b + d` at the complex point `p`.
+fn response(
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    c: &RowDVector<f64>,
+    d: f64,
+    p: Complex<f64>,
+) -> Option<Complex<f64>> {
+    let n = a.nrows();
+    let m = DMatrix::from_fn(n, n, |i, j| {
+        let diag = if i == j { p } else { Complex::new(0.0, 0.0) };
+        diag - Complex::new(a[(i, j)], 0.0)
+    });
+    let rhs = DVector::from_fn(n, |i, _| Complex::new(b[i], 0.0));
+    let x = m.lu().solve(&rhs)?;
+    let mut y = Complex::new(d, 0.0);
+    for i in 0..n {
+        y += x[i] * c[i];
+    }
+    y.is_finite().then_some(y)
 }
 
 fn strip_leading_zeros(p: &[f64]) -> &[f64] {
@@ -280,6 +323,14 @@ impl DiscreteSs {
     /// Zeroes the state.
     pub fn reset(&mut self) {
         self.x.fill(0.0);
+    }
+
+    /// `Cd (z I − Ad)^{-1} Bd + Dd` at `z = e^{jωT}`, `omega` in rad/s, or `None` at a
+    /// pole. For analysis off the real-time path (allocates).
+    pub fn frequency_response(&self, omega: f64) -> Option<Complex<f64>> {
+        let (a, b, c, d) = self.matrices();
+        let z = Complex::new(0.0, omega * self.ts).exp();
+        response(&a, &b, &c, d, z)
     }
 
     /// Steady-state gain `Cd (I - Ad)^{-1} Bd + Dd`, or `None` with a pole at 1.
