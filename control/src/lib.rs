@@ -9,13 +9,14 @@
 //! - [`linear`]: SISO state space, exact ZOH and Tustin discretisation.
 //! - [`plant`], [`pi_ff`], [`safety`]: plant models, the chapter 3 controller, limits.
 //! - [`tf_controller`]: any linear controller from a transfer function or matrices
-//!   (also the chapter 5 H∞ preset).
+//!   and its preset [`h_infinity`], the chapter 5 H∞ controller.
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
 //! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
 //!   results (Edardar Table 3.1) as functions.
 #![deny(missing_docs)]
 
 pub mod error;
+pub mod h_infinity;
 pub mod hysteresis;
 pub mod linear;
 pub mod metrics;

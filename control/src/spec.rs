@@ -13,6 +13,7 @@ use crate::pi_ff::{Integrator, PiFf, PiFfParams};
 use crate::plant::{nano_op65, Adc, LinearPlant, NanoOp65Options, Sensor};
 use crate::reference::{Reference, SineComponent, Waveform};
 use crate::safety::{Limits, SafetyWrapper};
+use crate::tf_controller::{Discretisation, Domain, LinearController, LinearParams, LinearSystem};
 use crate::{Controller, Plant};
 
 fn one() -> f64 {
@@ -25,6 +26,241 @@ fn one() -> f64 {
 pub enum ControllerSpec {
     /// PI + feedforward + hysteresis inverse (Edardar chapter 3).
     PiFf(PiFfSpec),
+    /// Any linear controller from a transfer function or state-space matrices.
+    Linear(LinearSpec),
+    /// Edardar chapter 5: the H∞ feedback controller (5.10) with `K_ff = 1` and the
+    /// nominal inverse, a preset of `linear`.
+    HInfinity(HInfinitySpec),
+}
+
+/// Where a `linear` controller's coefficients live.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DomainSpec {
+    /// Powers of `s`; discretised by `discretisation`.
+    #[default]
+    Continuous,
+    /// Powers of `z` (or discrete matrices), designed for `sample_period`.
+    Discrete,
+}
+
+/// Parameters of the `linear` controller: `u_d = feedforward_gain·r + K e`, `e = r − y`,
+/// then the optional inverse. Give `K` either as `num`/`den` (descending powers) or as
+/// `a` (rows), `b`, `c`, `d`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearSpec {
+    /// Numerator of `K`, descending powers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub num: Option<Vec<f64>>,
+    /// Denominator of `K`, descending powers; `deg num <= deg den`, `deg den >= 1`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub den: Option<Vec<f64>>,
+    /// `A`, row by row.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<Vec<Vec<f64>>>,
+    /// `B`, one entry per state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<Vec<f64>>,
+    /// `C`, one entry per state.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<Vec<f64>>,
+    /// `D` (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<f64>,
+    /// `continuous` (default) or `discrete`.
+    #[serde(default)]
+    pub domain: DomainSpec,
+    /// Continuous only: `tustin` (default) or `zoh`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub discretisation: Option<Discretisation>,
+    /// Continuous Tustin only: prewarping frequency, Hz.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prewarp_frequency: Option<f64>,
+    /// Discrete only, required: the period `K(z)` was designed for, s; must equal the
+    /// experiment's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_period: Option<f64>,
+    /// Feedforward gain on `r` (default 0).
+    #[serde(default)]
+    pub feedforward_gain: f64,
+    /// Hysteresis inverse applied to `u_d`; none: output `u_d` directly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inverse: Option<InverseSpec>,
+    /// Lower output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_min: Option<f64>,
+    /// Upper output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_max: Option<f64>,
+    /// Largest output change per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit: Option<f64>,
+}
+
+impl LinearSpec {
+    fn system(&self) -> Result<LinearSystem<'_>, ParamError> {
+        let tf = self.num.is_some() || self.den.is_some();
+        let ss = self.a.is_some() || self.b.is_some() || self.c.is_some() || self.d.is_some();
+        match (tf, ss) {
+            (true, true) => Err(ParamError::new(
+                "num",
+                "give either num/den or a/b/c/d, not both",
+            )),
+            (false, false) => Err(ParamError::new("num", "required (or a/b/c/d)")),
+            (true, false) => match (&self.num, &self.den) {
+                (Some(num), Some(den)) => Ok(LinearSystem::TransferFunction { num, den }),
+                (None, _) => Err(ParamError::new("num", "required with den")),
+                (_, None) => Err(ParamError::new("den", "required with num")),
+            },
+            (false, true) => match (&self.a, &self.b, &self.c) {
+                (Some(a), Some(b), Some(c)) => Ok(LinearSystem::StateSpace {
+                    a,
+                    b,
+                    c,
+                    d: self.d.unwrap_or(0.0),
+                }),
+                (None, _, _) => Err(ParamError::new("a", "required with b, c, d")),
+                (_, None, _) => Err(ParamError::new("b", "required with a, c, d")),
+                (_, _, None) => Err(ParamError::new("c", "required with a, b, d")),
+            },
+        }
+    }
+
+    fn domain(&self) -> Result<Domain, ParamError> {
+        match self.domain {
+            DomainSpec::Continuous => {
+                if self.sample_period.is_some() {
+                    return Err(ParamError::new(
+                        "sample_period",
+                        "only for domain = \"discrete\" (a continuous K is discretised at the experiment's period)",
+                    ));
+                }
+                Ok(Domain::Continuous {
+                    discretisation: self.discretisation.unwrap_or_default(),
+                    prewarp_hz: self.prewarp_frequency,
+                })
+            }
+            DomainSpec::Discrete => {
+                if self.discretisation.is_some() {
+                    return Err(ParamError::new(
+                        "discretisation",
+                        "only for domain = \"continuous\"",
+                    ));
+                }
+                if self.prewarp_frequency.is_some() {
+                    return Err(ParamError::new(
+                        "prewarp_frequency",
+                        "only for domain = \"continuous\"",
+                    ));
+                }
+                let sample_period = self.sample_period.ok_or_else(|| {
+                    ParamError::new("sample_period", "required for domain = \"discrete\"")
+                })?;
+                Ok(Domain::Discrete { sample_period })
+            }
+        }
+    }
+}
+
+fn default_hinf_num() -> Vec<f64> {
+    crate::h_infinity::K_FB_NUM.to_vec()
+}
+
+fn default_hinf_den() -> Vec<f64> {
+    crate::h_infinity::K_FB_DEN.to_vec()
+}
+
+fn default_hinf_inverse() -> InverseChoice {
+    InverseChoice::On(InverseSpec::Preset(HysteresisPreset::NanoOp65))
+}
+
+/// `inverse = "none"`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NoInverse {
+    /// No inverse: the controller outputs `u_d`.
+    None,
+}
+
+/// An inverse that is on by default: a model as in [`InverseSpec`], or `"none"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum InverseChoice {
+    /// Invert this model.
+    On(InverseSpec),
+    /// `"none"`.
+    Off(NoInverse),
+}
+
+/// Parameters of the `h-infinity` controller (Edardar section 5.3): Fig. 5.4's
+/// `u_d = K_ff y_r + K_fb (y_r − y)`, (5.6), followed by the nominal inverse (section 5.4
+/// shows the loop with the inverse, which is the better one). Defaults are the paper's:
+/// `K_fb(s) = (2700 s + 1.62e6)/(s² + 376 s + 4.1e4)` (5.10), `K_ff = 1`, inverse
+/// `nano-op65`. Note `K_fb(0) ≈ 39.5`: no integrator, so a constant error remains.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HInfinitySpec {
+    /// Numerator of `K_fb(s)`.
+    #[serde(default = "default_hinf_num")]
+    pub num: Vec<f64>,
+    /// Denominator of `K_fb(s)`.
+    #[serde(default = "default_hinf_den")]
+    pub den: Vec<f64>,
+    /// `K_ff` (default 1).
+    #[serde(default = "one")]
+    pub feedforward_gain: f64,
+    /// `tustin` (default) or `zoh`.
+    #[serde(default)]
+    pub discretisation: Discretisation,
+    /// Tustin prewarping frequency, Hz.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prewarp_frequency: Option<f64>,
+    /// Inverse (default `"nano-op65"`); `"none"` outputs `u_d`.
+    #[serde(default = "default_hinf_inverse")]
+    pub inverse: InverseChoice,
+    /// Lower output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_min: Option<f64>,
+    /// Upper output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_max: Option<f64>,
+    /// Largest output change per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit: Option<f64>,
+}
+
+impl Default for HInfinitySpec {
+    fn default() -> Self {
+        Self {
+            num: default_hinf_num(),
+            den: default_hinf_den(),
+            feedforward_gain: crate::h_infinity::K_FF,
+            discretisation: Discretisation::Tustin,
+            prewarp_frequency: None,
+            inverse: default_hinf_inverse(),
+            output_min: None,
+            output_max: None,
+            slew_limit: None,
+        }
+    }
+}
+
+fn build_inverse(spec: Option<&InverseSpec>) -> Result<Option<PiInverse>, ParamError> {
+    match spec {
+        Some(i) => Ok(Some(PiInverse::new(
+            &i.model().map_err(|e| e.within("inverse"))?,
+        ))),
+        None => Ok(None),
+    }
+}
+
+fn limited<C: Controller + 'static>(c: C, limits: Limits) -> Box<dyn Controller> {
+    if limits.is_unlimited() {
+        Box::new(c)
+    } else {
+        Box::new(SafetyWrapper::new(c, limits))
+    }
 }
 
 /// Parameters of the `pi-ff` controller.
@@ -123,6 +359,35 @@ impl ControllerSpec {
                 } else {
                     Box::new(SafetyWrapper::new(c, limits))
                 })
+            }
+            Self::Linear(s) => {
+                let params = LinearParams::new(&s.system()?, s.domain()?, s.feedforward_gain, ts)?;
+                let inverse = build_inverse(s.inverse.as_ref())?;
+                let limits = Limits::new(s.output_min, s.output_max, s.slew_limit)?;
+                Ok(limited(
+                    LinearController::new("linear", params, inverse),
+                    limits,
+                ))
+            }
+            Self::HInfinity(s) => {
+                let system = LinearSystem::TransferFunction {
+                    num: &s.num,
+                    den: &s.den,
+                };
+                let domain = Domain::Continuous {
+                    discretisation: s.discretisation,
+                    prewarp_hz: s.prewarp_frequency,
+                };
+                let params = LinearParams::new(&system, domain, s.feedforward_gain, ts)?;
+                let inverse = match &s.inverse {
+                    InverseChoice::On(i) => build_inverse(Some(i))?,
+                    InverseChoice::Off(NoInverse::None) => None,
+                };
+                let limits = Limits::new(s.output_min, s.output_max, s.slew_limit)?;
+                Ok(limited(
+                    LinearController::new("h-infinity", params, inverse),
+                    limits,
+                ))
             }
         }
     }
@@ -377,7 +642,9 @@ mod tests {
     #[test]
     fn parses_and_builds_an_experiment() {
         let e: Experiment = toml::from_str(EXPERIMENT).unwrap();
-        let ControllerSpec::PiFf(c) = &e.controller;
+        let ControllerSpec::PiFf(c) = &e.controller else {
+            panic!("{:?}", e.controller)
+        };
         assert_eq!(c.g, 1.0);
         assert_eq!(c.integrator, Integrator::Trapezoidal);
         assert_eq!(
@@ -420,6 +687,63 @@ mod tests {
             let spec: ReferenceSpec = toml::from_str(r).unwrap();
             spec.build().unwrap();
         }
+    }
+
+    #[test]
+    fn parses_linear_controllers() {
+        for (text, name) in [
+            ("kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]", "linear"),
+            ("kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]\ndiscretisation = \"zoh\"\nfeedforward_gain = 1.0\ninverse = \"nano-op65\"\noutput_max = 5.0", "linear"),
+            ("kind = \"linear\"\nnum = [1.0, 2.0]\nden = [1.0, 3.0, 4.0]\nprewarp_frequency = 100.0", "linear"),
+            ("kind = \"linear\"\na = [[0.0, 1.0], [-4.0, -3.0]]\nb = [0.0, 1.0]\nc = [2.0, 1.0]", "linear"),
+            ("kind = \"linear\"\ndomain = \"discrete\"\nsample_period = 1e-4\nnum = [0.5, -0.2]\nden = [1.0, -0.9]", "linear"),
+            ("kind = \"h-infinity\"", "h-infinity"),
+            ("kind = \"h-infinity\"\ninverse = \"none\"\nfeedforward_gain = 0.5\nprewarp_frequency = 250.0", "h-infinity"),
+        ] {
+            let spec: ControllerSpec = toml::from_str(text).expect(text);
+            assert_eq!(spec.build(1e-4).expect(text).name(), name);
+        }
+        let ControllerSpec::HInfinity(h) = toml::from_str("kind = \"h-infinity\"").unwrap() else {
+            panic!()
+        };
+        assert_eq!(h, HInfinitySpec::default());
+        assert_eq!(h.num, [2700.0, 1.62e6]);
+        assert_eq!(
+            h.inverse,
+            InverseChoice::On(InverseSpec::Preset(HysteresisPreset::NanoOp65))
+        );
+        let h: ControllerSpec =
+            toml::from_str("kind = \"h-infinity\"\ninverse = \"none\"").unwrap();
+        let ControllerSpec::HInfinity(h) = h else {
+            panic!()
+        };
+        assert_eq!(h.inverse, InverseChoice::Off(NoInverse::None));
+    }
+
+    #[test]
+    fn linear_errors_name_the_field() {
+        for (text, field) in [
+            ("kind = \"linear\"\nnum = [1.0]", "controller.den"),
+            ("kind = \"linear\"\nb = [1.0]\nc = [1.0]", "controller.a"),
+            ("kind = \"linear\"\nnum = [1.0]\nden = [1.0, 1.0]\na = [[1.0]]", "controller.num"),
+            ("kind = \"linear\"\ndomain = \"discrete\"\nnum = [1.0]\nden = [1.0, 0.5]", "controller.sample_period"),
+            ("kind = \"linear\"\ndomain = \"discrete\"\nsample_period = 2e-4\nnum = [1.0]\nden = [1.0, 0.5]", "controller.sample_period"),
+            ("kind = \"linear\"\ndomain = \"discrete\"\nsample_period = 1e-4\ndiscretisation = \"zoh\"\nnum = [1.0]\nden = [1.0, 0.5]", "controller.discretisation"),
+            ("kind = \"linear\"\nsample_period = 1e-4\nnum = [1.0]\nden = [1.0, 0.5]", "controller.sample_period"),
+            ("kind = \"linear\"\nnum = [1.0]\nden = [1.0, 0.5]\nprewarp_frequency = 6000.0", "controller.prewarp_frequency"),
+            ("kind = \"linear\"\nnum = [1.0]\nden = [1.0, 0.5]\ndiscretisation = \"zoh\"\nprewarp_frequency = 60.0", "controller.prewarp_frequency"),
+            ("kind = \"h-infinity\"\nden = [1.0, 2.0, 3.0, 4.0, 5.0]\nnum = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "controller.num"),
+        ] {
+            let spec: ControllerSpec = toml::from_str(text).expect(text);
+            assert_eq!(spec.build(1e-4).err().expect(text).field, field, "{text}");
+        }
+        assert!(
+            toml::from_str::<ControllerSpec>("kind = \"h-infinity\"\ninverse = \"off\"").is_err()
+        );
+        assert!(toml::from_str::<ControllerSpec>(
+            "kind = \"linear\"\nnum = [1.0]\nden = [1.0, 1.0]\nki = 1.0"
+        )
+        .is_err());
     }
 
     #[test]
