@@ -27,6 +27,9 @@ impl Endpoint {
             detail,
         };
         let node_name: NodeName = role.try_into().map_err(|e| node_err(format!("{e:?}")))?;
+        // iceoryx2 warns about its missing config file on every start; keep its log to
+        // errors unless the user asks for more (IOX2_LOG_LEVEL).
+        set_log_level_from_env_or(LogLevel::Error);
         remove_dead_nodes();
         let node = NodeBuilder::new()
             .name(&node_name)

@@ -12,7 +12,9 @@ mod daemon_link;
 mod duplex;
 mod endpoint;
 mod error;
+mod io_handler;
 mod io_link;
+mod port;
 mod telemetry;
 
 pub use control::{empty_answer, ControlCallError, ControlClient, ControlServer};
@@ -20,5 +22,7 @@ pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;
 pub use endpoint::Endpoint;
 pub use error::ExchangeError;
+pub use io_handler::{serve, IoHandler, PollPolicy, ServeStats};
 pub use io_link::IoLink;
+pub use port::{DaemonPort, Loopback};
 pub use telemetry::{TelemetryPublisher, TelemetrySubscriber};

@@ -1,1 +1,159 @@
-//! placeholder
+//! The plant simulator as an [`IoHandler`]: it answers the daemon exactly as a DAQ driver
+//! would, with a simulated stage behind it. Each actuation advances the plant by exactly
+//! one sample period with the output held (zero-order hold), so lockstep runs are
+//! deterministic and independent of wall-clock time.
+#![deny(missing_docs)]
+
+mod config;
+
+pub use config::{SimConfig, SimConfigError, DEFAULT_SIM_CONFIG};
+
+use hil_control::spec::PlantSpec;
+use hil_control::Plant;
+use hil_exchange::IoHandler;
+use shm_schema::*;
+
+/// The simulator state between experiments and during one.
+pub struct Simulator {
+    config: SimConfig,
+    plant: Option<Box<dyn Plant>>,
+    source: String,
+    next_actuation: u64,
+    actuations: u64,
+    faults: u64,
+    applied: f64,
+    sticky_status: u32,
+}
+
+impl Simulator {
+    /// A simulator for `config`. The plant is built when an experiment begins, for the
+    /// experiment's sample period.
+    pub fn new(config: SimConfig) -> Self {
+        let source = format!("plant-sim:{}", plant_name(&config.plant));
+        let applied = config.io.safe_output;
+        Self {
+            config,
+            plant: None,
+            source,
+            next_actuation: 0,
+            actuations: 0,
+            faults: 0,
+            applied,
+            sticky_status: STATUS_OUTPUTS_SAFE,
+        }
+    }
+
+    /// Faults counted since start.
+    pub fn faults(&self) -> u64 {
+        self.faults
+    }
+
+    fn answer(&mut self, kind: u32, seq: u64, now_ns: u64) -> Uplink {
+        let mut up = Uplink::new(kind, Header::new(seq, now_ns, now_ns));
+        up.status = self.sticky_status;
+        self.sticky_status &= STATUS_OUTPUTS_SAFE;
+        up.actuations = self.actuations;
+        up.faults = self.faults;
+        up.set_outputs_applied(&[self.applied]);
+        up.source = [0; 32];
+        let n = self.source.len().min(32);
+        up.source[..n].copy_from_slice(&self.source.as_bytes()[..n]);
+        up
+    }
+
+    fn begin(&mut self, frame: &Downlink, now_ns: u64) -> Uplink {
+        let ts = frame.period_ns as f64 * 1e-9;
+        let mut spec = self.config.plant.clone();
+        if frame.seed != 0 {
+            set_seed(&mut spec, frame.seed);
+        }
+        self.actuations = 0;
+        self.next_actuation = 0;
+        self.applied = self.config.io.safe_output;
+        self.sticky_status = STATUS_OUTPUTS_SAFE;
+        match spec.build(ts) {
+            Ok(plant) => {
+                self.plant = Some(plant);
+                let y = self.plant.as_mut().map(|p| p.measure()).unwrap_or(0.0);
+                let mut up = self.answer(UPLINK_READY, frame.header.seq, now_ns);
+                up.set_inputs(&[y]);
+                up
+            }
+            Err(_) => {
+                self.plant = None;
+                self.faults += 1;
+                let mut up = self.answer(UPLINK_STATUS, frame.header.seq, now_ns);
+                up.status |= STATUS_DEVICE_FAULT;
+                up
+            }
+        }
+    }
+}
+
+impl IoHandler for Simulator {
+    fn handle(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
+        match frame.kind {
+            DOWNLINK_BEGIN => Some(self.begin(frame, now_ns)),
+            DOWNLINK_SAMPLE => {
+                let seq = frame.header.seq;
+                if self.plant.is_none() {
+                    self.faults += 1;
+                    let mut up = self.answer(UPLINK_STATUS, seq, now_ns);
+                    up.status |= STATUS_DEVICE_FAULT;
+                    return Some(up);
+                }
+                if seq != self.next_actuation {
+                    self.sticky_status |= STATUS_SEQUENCE_GAP;
+                }
+                let y = self.plant.as_mut().map(|p| p.measure()).unwrap_or(0.0);
+                let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
+                up.set_inputs(&[y]);
+                Some(up)
+            }
+            DOWNLINK_ACTUATE => {
+                let requested = frame.outputs().first().copied().unwrap_or(self.applied);
+                let io = &self.config.io;
+                let u = requested.clamp(io.output_min, io.output_max);
+                if u != requested {
+                    self.sticky_status |= STATUS_OUTPUT_CLAMPED;
+                }
+                self.sticky_status &= !STATUS_OUTPUTS_SAFE;
+                self.applied = u;
+                if let Some(p) = self.plant.as_mut() {
+                    p.step(u);
+                }
+                self.actuations += 1;
+                self.next_actuation = frame.header.seq + 1;
+                None
+            }
+            DOWNLINK_SAFE => {
+                // Simulated time only advances with actuations, so the plant just holds.
+                self.applied = self.config.io.safe_output;
+                self.sticky_status |= STATUS_OUTPUTS_SAFE;
+                Some(self.answer(UPLINK_STATUS, frame.header.seq, now_ns))
+            }
+            _ => None,
+        }
+    }
+
+    fn refused(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
+        self.faults += 1;
+        let mut up = self.answer(UPLINK_STATUS, frame.header.seq, now_ns);
+        up.status |= STATUS_FRAME_REFUSED;
+        Some(up)
+    }
+}
+
+fn plant_name(spec: &PlantSpec) -> &'static str {
+    match spec {
+        PlantSpec::NanoOp65(_) => "nano-op65",
+        PlantSpec::LinearTf(_) => "linear-tf",
+    }
+}
+
+fn set_seed(spec: &mut PlantSpec, seed: u64) {
+    match spec {
+        PlantSpec::NanoOp65(s) => s.seed = seed,
+        PlantSpec::LinearTf(s) => s.seed = seed,
+    }
+}

@@ -9,6 +9,7 @@ pub mod clock;
 pub mod cyclictest;
 pub mod hist;
 pub mod setup;
+pub mod shutdown;
 pub mod wakeup;
 
 pub use clock::{monotonic_ns, sleep_until, sleep_until_spin, PeriodicClock};

@@ -1,0 +1,124 @@
+//! The daemon's own configuration (one file per rig): where it runs, how it is real-time,
+//! what it does between experiments. Experiments come separately, over the control service.
+use serde::{Deserialize, Serialize};
+
+use crate::error::{invalid, parse, ConfigError};
+
+/// The configuration used when no file is given.
+pub const DEFAULT_DAEMON_CONFIG: &str = include_str!("../default-daemon.toml");
+
+/// What to do when the I/O process is lost during a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnPeerLost {
+    /// End the run in the safe state, stay up and wait for the peer (the default).
+    Idle,
+    /// End the run in the safe state and exit with status 3 (systemd may restart us).
+    Exit,
+}
+
+/// `hil-daemon`'s configuration file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// Rig whose services to use.
+    #[serde(default = "default_rig")]
+    pub rig: String,
+    /// Directory for run outputs (summary, histograms); relative to the working directory.
+    #[serde(default = "default_output_dir")]
+    pub output_dir: String,
+    /// Behaviour when the I/O process stops answering during a run.
+    #[serde(default = "default_on_peer_lost")]
+    pub on_peer_lost: OnPeerLost,
+    /// Real-time setup of the cycle thread.
+    #[serde(default)]
+    pub realtime: RealtimeSection,
+    /// Between experiments.
+    #[serde(default)]
+    pub idle: IdleSection,
+}
+
+/// `[realtime]`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeSection {
+    /// SCHED_FIFO priority of the cycle thread, 1..=99.
+    pub priority: i32,
+    /// Core the cycle thread is pinned to.
+    pub cpu: usize,
+    /// mlockall before the first cycle.
+    pub lock_memory: bool,
+    /// Stack prefaulted before the first cycle, KiB.
+    pub prefault_stack_kib: usize,
+}
+
+impl Default for RealtimeSection {
+    fn default() -> Self {
+        Self {
+            priority: 80,
+            cpu: 1,
+            lock_memory: true,
+            prefault_stack_kib: 256,
+        }
+    }
+}
+
+/// `[idle]`.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdleSection {
+    /// Safe-output heartbeat to the I/O process while idle, ms.
+    pub heartbeat_ms: u64,
+    /// Output while idle (actuator units).
+    pub safe_output: f64,
+}
+
+impl Default for IdleSection {
+    fn default() -> Self {
+        Self {
+            heartbeat_ms: 100,
+            safe_output: 0.0,
+        }
+    }
+}
+
+fn default_rig() -> String {
+    shm_schema::DEFAULT_RIG.to_owned()
+}
+fn default_output_dir() -> String {
+    "runs".to_owned()
+}
+fn default_on_peer_lost() -> OnPeerLost {
+    OnPeerLost::Idle
+}
+
+impl DaemonConfig {
+    /// Parses and validates `text`; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: DaemonConfig = parse(text, origin)?;
+        shm_schema::ServiceNames::new(&cfg.rig)
+            .map_err(|e| invalid(origin, "rig", e.to_string()))?;
+        let rt = &cfg.realtime;
+        if !(1..=99).contains(&rt.priority) {
+            return Err(invalid(
+                origin,
+                "realtime.priority",
+                format!("must be 1..=99, got {}", rt.priority),
+            ));
+        }
+        if cfg.idle.heartbeat_ms == 0 || cfg.idle.heartbeat_ms > 10_000 {
+            return Err(invalid(
+                origin,
+                "idle.heartbeat_ms",
+                format!("must be 1..=10000, got {}", cfg.idle.heartbeat_ms),
+            ));
+        }
+        if !cfg.idle.safe_output.is_finite() {
+            return Err(invalid(origin, "idle.safe_output", "must be finite"));
+        }
+        if cfg.output_dir.is_empty() {
+            return Err(invalid(origin, "output_dir", "must not be empty"));
+        }
+        Ok(cfg)
+    }
+}

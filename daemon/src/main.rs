@@ -1,0 +1,303 @@
+//! `hil-daemon`: the real-time loop of one rig.
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use hil_daemon::config::{DaemonConfig, OnPeerLost, DEFAULT_DAEMON_CONFIG};
+use hil_daemon::cycle::{EndReason, RunControl};
+use hil_daemon::experiment::Experiment;
+use hil_daemon::service::{rt_request, spawn_cycle_thread, CycleThread, Finished, Job};
+use hil_exchange::{ControlServer, Endpoint};
+use shm_schema::*;
+
+/// Run the control loop of one rig: idle with safe outputs until an experiment is submitted
+/// over the control service (`hil run`), run it, report, go idle again.
+#[derive(Parser, Debug)]
+#[command(name = "hil-daemon", version)]
+struct Args {
+    /// Daemon configuration (TOML); the built-in default if absent.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Rig name; overrides the file's.
+    #[arg(long)]
+    rig: Option<String>,
+    /// Output directory; overrides the file's.
+    #[arg(long)]
+    output_dir: Option<String>,
+    /// Run without SCHED_FIFO, pinning and memory locking (simulation, unprivileged users).
+    #[arg(long)]
+    no_rt: bool,
+    /// Run this one experiment file and exit (status 2 if it ended in a fault).
+    #[arg(long)]
+    once: Option<PathBuf>,
+}
+
+fn main() {
+    match real_main() {
+        Ok(code) => std::process::exit(code),
+        Err(e) => {
+            eprintln!("hil-daemon: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+fn real_main() -> Result<i32> {
+    let args = Args::parse();
+    let (text, origin) = match &args.config {
+        Some(p) => (
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            DEFAULT_DAEMON_CONFIG.to_owned(),
+            "built-in default".to_owned(),
+        ),
+    };
+    let mut cfg = DaemonConfig::parse(&text, &origin)?;
+    if let Some(r) = args.rig {
+        shm_schema::ServiceNames::new(&r)?;
+        cfg.rig = r;
+    }
+    if let Some(d) = args.output_dir {
+        cfg.output_dir = d;
+    }
+    let once = match &args.once {
+        Some(p) => {
+            let t =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(Experiment::parse(&t, &p.display().to_string())?)
+        }
+        None => None,
+    };
+    let shutdown = hil_rt::shutdown::install().context("installing signal handlers")?;
+    let rt = rt_request(&cfg, args.no_rt);
+    if !args.no_rt {
+        let missing = hil_rt::probe(&rt);
+        if !missing.is_empty() {
+            let list: Vec<String> = missing.iter().map(|m| format!("  - {m}")).collect();
+            bail!(
+                "refusing to start without real-time guarantees:\n{}\nGrant them (run as root, \
+                 or LimitRTPRIO/LimitMEMLOCK/AmbientCapabilities=CAP_SYS_NICE CAP_IPC_LOCK in \
+                 the unit) or pass --no-rt.",
+                list.join("\n")
+            );
+        }
+    }
+    let cycle = spawn_cycle_thread(cfg.clone(), rt, args.no_rt, shutdown)?;
+    eprintln!(
+        "hil-daemon: rig {:?}, {}; outputs at {} while idle",
+        cfg.rig,
+        if args.no_rt {
+            "no real-time (--no-rt)".to_owned()
+        } else {
+            format!(
+                "SCHED_FIFO {} on core {}, memory locked: {}",
+                cfg.realtime.priority, cfg.realtime.cpu, cfg.realtime.lock_memory
+            )
+        },
+        cfg.idle.safe_output
+    );
+    let code = match once {
+        Some(exp) => run_once(&cycle, exp)?,
+        None => serve(&cfg, &cycle, shutdown)?,
+    };
+    shutdown.store(true, Ordering::SeqCst);
+    let CycleThread { handle, jobs, .. } = cycle;
+    drop(jobs);
+    match handle.join() {
+        Ok(r) => r?,
+        Err(_) => bail!("the cycle thread panicked"),
+    }
+    Ok(code)
+}
+
+fn report(fin: &Finished) {
+    eprintln!("{}", fin.summary.report());
+    match (&fin.dir, &fin.write_error) {
+        (Some(d), _) => eprintln!("results written to {}", d.display()),
+        (None, Some(e)) => eprintln!("hil-daemon: {e}"),
+        _ => {}
+    }
+}
+
+fn exit_code(fin: &Finished) -> i32 {
+    if fin.write_error.is_some() {
+        1
+    } else if fin.summary.fault {
+        2
+    } else {
+        0
+    }
+}
+
+fn run_once(cycle: &CycleThread, exp: Experiment) -> Result<i32> {
+    let prepared = exp.prepare()?;
+    cycle
+        .jobs
+        .send(Job {
+            prepared,
+            control: Arc::new(RunControl::default()),
+        })
+        .map_err(|_| anyhow::anyhow!("the cycle thread is gone"))?;
+    let fin = cycle.finished.recv().context("the cycle thread is gone")?;
+    report(&fin);
+    println!("{}", serde_json::to_string(&fin.summary)?);
+    Ok(exit_code(&fin))
+}
+
+struct ServiceState {
+    loaded: Option<Experiment>,
+    running: Option<(Arc<RunControl>, u64, String)>,
+    last: Option<Finished>,
+}
+
+fn serve(
+    cfg: &DaemonConfig,
+    cycle: &CycleThread,
+    shutdown: &'static std::sync::atomic::AtomicBool,
+) -> Result<i32> {
+    let ep = Endpoint::new(&cfg.rig, "hil-daemon-control")?;
+    let server = ControlServer::open(&ep)?;
+    let mut st = ServiceState {
+        loaded: None,
+        running: None,
+        last: None,
+    };
+    let mut exit_code = 0;
+    loop {
+        if let Ok(fin) = cycle.finished.try_recv() {
+            report(&fin);
+            let peer_lost = matches!(fin.summary.end, EndReason::PeerLost(_));
+            st.running = None;
+            st.last = Some(fin);
+            if peer_lost && cfg.on_peer_lost == OnPeerLost::Exit {
+                eprintln!("hil-daemon: I/O peer lost and on_peer_lost = \"exit\": exiting");
+                exit_code = 3;
+                // Let a waiting client collect the summary first.
+                let until = std::time::Instant::now() + Duration::from_secs(2);
+                while std::time::Instant::now() < until {
+                    server.serve(|req, ans| handle(req, ans, &mut st, cycle))?;
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                break;
+            }
+        }
+        server.serve(|req, ans| handle(req, ans, &mut st, cycle))?;
+        if shutdown.load(Ordering::Relaxed) && st.running.is_none() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(exit_code)
+}
+
+fn handle(
+    req: &ControlRequest,
+    ans: &mut ControlAnswer,
+    st: &mut ServiceState,
+    cycle: &CycleThread,
+) {
+    let refuse = |ans: &mut ControlAnswer, msg: &str| {
+        ans.code = ANSWER_REFUSED;
+        ans.set_text_lossy(msg);
+    };
+    let text = match req.validated_text() {
+        Ok(t) => t,
+        Err(e) => return refuse(ans, &format!("bad request: {e}")),
+    };
+    match req.command {
+        CONTROL_LOAD => {
+            if st.running.is_some() {
+                return refuse(ans, "an experiment is running; stop it first");
+            }
+            match Experiment::parse(text, "experiment") {
+                Ok(exp) => {
+                    ans.set_text_lossy(&format!(
+                        "loaded {}: {} cycles at {} Hz ({:?})",
+                        exp.file.name, exp.cycles, exp.file.rate_hz, exp.file.mode
+                    ));
+                    st.loaded = Some(exp);
+                }
+                Err(e) => return refuse(ans, &e.to_string()),
+            }
+        }
+        CONTROL_START => {
+            if st.running.is_some() {
+                return refuse(ans, "an experiment is already running");
+            }
+            let Some(exp) = st.loaded.take() else {
+                return refuse(ans, "no experiment loaded");
+            };
+            let prepared = match exp.prepare() {
+                Ok(p) => p,
+                Err(e) => return refuse(ans, &e.to_string()),
+            };
+            let control = Arc::new(RunControl::default());
+            let total = exp.cycles;
+            let name = exp.file.name.clone();
+            if cycle
+                .jobs
+                .send(Job {
+                    prepared,
+                    control: control.clone(),
+                })
+                .is_err()
+            {
+                return refuse(ans, "the cycle thread is gone");
+            }
+            st.last = None;
+            st.running = Some((control, total, name.clone()));
+            ans.set_text_lossy(&format!("started {name}"));
+        }
+        CONTROL_STOP => match &st.running {
+            Some((c, _, _)) => {
+                c.stop.store(true, Ordering::SeqCst);
+                ans.set_text_lossy("stop requested");
+            }
+            None => return refuse(ans, "nothing is running"),
+        },
+        CONTROL_SHUTDOWN => {
+            if let Some((c, _, _)) = &st.running {
+                c.stop.store(true, Ordering::SeqCst);
+            }
+            hil_rt::shutdown::flag().store(true, Ordering::SeqCst);
+            ans.set_text_lossy("shutting down");
+        }
+        _ => {}
+    }
+    // Every answer carries the state.
+    if let Some((c, total, _)) = &st.running {
+        ans.state = STATE_RUNNING;
+        ans.cycles_done = c.cycles_done.load(Ordering::Relaxed);
+        ans.cycles_total = *total;
+        ans.missed_samples = c.missed_samples.load(Ordering::Relaxed);
+        ans.overruns = c.overruns.load(Ordering::Relaxed);
+    } else if let Some(fin) = &st.last {
+        let s = &fin.summary;
+        ans.state = if s.fault {
+            STATE_FAULTED
+        } else {
+            STATE_FINISHED
+        };
+        ans.cycles_done = s.cycles_done;
+        ans.cycles_total = s.cycles_planned;
+        ans.missed_samples = s.missed_samples;
+        ans.overruns = s.overruns;
+        if req.command == CONTROL_STATUS {
+            let mut v = serde_json::to_value(s).unwrap_or_default();
+            if let Some(d) = &fin.dir {
+                v["output_dir"] = serde_json::Value::String(d.display().to_string());
+            }
+            ans.set_text_lossy(&v.to_string());
+        }
+    } else if st.loaded.is_some() {
+        ans.state = STATE_LOADED;
+    } else {
+        ans.state = STATE_IDLE;
+    }
+    let _ = cycle.peer.last_answer_ns.load(Ordering::Relaxed);
+}

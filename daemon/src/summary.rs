@@ -1,0 +1,189 @@
+//! The machine-readable summary of one run, written as JSON beside the histograms, and
+//! the human-readable report printed at exit.
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::cycle::{EndReason, RunOutcome};
+use crate::experiment::{Experiment, Mode};
+use crate::timing::TimingSummary;
+
+/// Tracking metrics over the evaluation window.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Tracking {
+    /// Window start, s.
+    pub window_start_s: f64,
+    /// Samples in the window.
+    pub samples: usize,
+    /// max |e|.
+    pub max_abs_error: f64,
+    /// mean |e|.
+    pub mean_abs_error: f64,
+    /// RMS e.
+    pub rms_error: f64,
+    /// max |u| in the window.
+    pub peak_abs_u: f64,
+}
+
+/// Everything a run is summarised by.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Summary format version.
+    pub format: u32,
+    /// piezo-hil version that wrote it.
+    pub version: String,
+    /// Experiment name.
+    pub experiment: String,
+    /// Pacing.
+    pub mode: Mode,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Period, ns.
+    pub period_ns: u64,
+    /// Cycles planned.
+    pub cycles_planned: u64,
+    /// Cycles done.
+    pub cycles_done: u64,
+    /// Why the run ended.
+    pub end: EndReason,
+    /// Whether that is a fault.
+    pub fault: bool,
+    /// Who answered the daemon (for the record only).
+    pub io_source: String,
+    /// Samples that did not arrive in time.
+    pub missed_samples: u64,
+    /// Deadlines passed before their cycle could start.
+    pub overruns: u64,
+    /// Answers after their cycle had given up on them.
+    pub late_replies: u64,
+    /// Answers refused by validation.
+    pub refused_replies: u64,
+    /// OR of all I/O status words seen.
+    pub io_status_seen: u32,
+    /// Telemetry records that could not be published.
+    pub telemetry_dropped: u64,
+    /// Cycles from the start of the final outage to the safe output.
+    pub cycles_to_safe: Option<u64>,
+    /// Tracking metrics.
+    pub tracking: Tracking,
+    /// Timing percentiles, ns.
+    pub timing: TimingSummary,
+    /// Real-time setup in force during the run.
+    pub realtime: RtState,
+    /// Files written beside the summary.
+    pub files: Vec<String>,
+    /// The experiment file as submitted.
+    pub experiment_text: String,
+}
+
+/// Real-time setup of the cycle thread.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RtState {
+    /// SCHED_FIFO priority, if any.
+    pub priority: Option<i32>,
+    /// Core the cycle thread was pinned to.
+    pub cpu: Option<usize>,
+    /// Whether memory was locked.
+    pub memory_locked: bool,
+    /// Set when started with `--no-rt`.
+    pub no_rt: bool,
+}
+
+impl RunSummary {
+    /// Builds the summary of `outcome`.
+    pub fn new(
+        exp: &Experiment,
+        outcome: &RunOutcome,
+        rt: RtState,
+        telemetry_dropped: u64,
+    ) -> Self {
+        let m = &outcome.metrics;
+        Self {
+            format: 1,
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+            experiment: exp.file.name.clone(),
+            mode: exp.file.mode,
+            rate_hz: exp.file.rate_hz,
+            period_ns: exp.period_ns,
+            cycles_planned: exp.cycles,
+            cycles_done: outcome.cycles_done,
+            end: outcome.end.clone(),
+            fault: outcome.end.is_fault(),
+            io_source: outcome.io_source.clone(),
+            missed_samples: outcome.missed_samples,
+            overruns: outcome.overruns,
+            late_replies: outcome.late_replies,
+            refused_replies: outcome.refused_replies,
+            io_status_seen: outcome.io_status_seen,
+            telemetry_dropped,
+            cycles_to_safe: outcome.cycles_to_safe,
+            tracking: Tracking {
+                window_start_s: outcome.eval_start_s,
+                samples: m.n,
+                max_abs_error: m.max_abs_error,
+                mean_abs_error: m.mean_abs_error,
+                rms_error: m.rms_error,
+                peak_abs_u: m.peak_abs_u,
+            },
+            timing: outcome.timing.summary(),
+            realtime: rt,
+            files: Vec::new(),
+            experiment_text: exp.text.clone(),
+        }
+    }
+
+    /// Writes `summary.json` and the histograms into a fresh directory under `root`
+    /// (`<root>/<experiment>-<unix seconds>`); returns the directory.
+    pub fn write(&mut self, outcome: &RunOutcome, root: &Path) -> std::io::Result<PathBuf> {
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or(0);
+        let dir = root.join(format!("{}-{stamp}", self.experiment));
+        std::fs::create_dir_all(&dir)?;
+        self.files = outcome.timing.write_files(&dir)?;
+        self.files.push("summary.json".into());
+        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join("summary.json"), json + "\n")?;
+        Ok(dir)
+    }
+
+    /// The report printed at the end of a run.
+    pub fn report(&self) -> String {
+        let t = &self.tracking;
+        let end = match &self.end {
+            EndReason::Completed => "completed".to_owned(),
+            EndReason::Stopped => "stopped on request".to_owned(),
+            EndReason::Signal => "stopped by a signal".to_owned(),
+            other => format!(
+                "FAULT: {}",
+                serde_json::to_string(other).unwrap_or_default()
+            ),
+        };
+        format!(
+            "experiment {name} ({mode:?}, {rate} Hz, {done}/{planned} cycles) against {src}: {end}\n\
+             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max:.6}, mean |e| = {mean:.6}, \
+             RMS e = {rms:.6}, peak |u| = {pu:.4}\n\
+             missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
+             telemetry dropped {td}\n{table}",
+            name = self.experiment,
+            mode = self.mode,
+            rate = self.rate_hz,
+            done = self.cycles_done,
+            planned = self.cycles_planned,
+            src = if self.io_source.is_empty() { "?" } else { &self.io_source },
+            ws = t.window_start_s,
+            n = t.samples,
+            max = t.max_abs_error,
+            mean = t.mean_abs_error,
+            rms = t.rms_error,
+            pu = t.peak_abs_u,
+            missed = self.missed_samples,
+            over = self.overruns,
+            late = self.late_replies,
+            refused = self.refused_replies,
+            td = self.telemetry_dropped,
+            table = self.timing.table(),
+        )
+    }
+}

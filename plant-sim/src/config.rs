@@ -1,0 +1,112 @@
+use hil_control::spec::PlantSpec;
+use serde::Deserialize;
+
+/// The configuration `hil-plant-sim` runs with when none is given: the Nano-OP65 stage of
+/// the dissertation with every hysteresis weight perturbed by +0.15 µm/V against the
+/// controller's nominal inverse (its robustness runs, Table 3.1).
+pub const DEFAULT_SIM_CONFIG: &str = include_str!("../default-sim.toml");
+
+/// `hil-plant-sim`'s configuration file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Rig whose services to serve.
+    #[serde(default = "default_rig")]
+    pub rig: String,
+    /// The simulated stage.
+    pub plant: PlantSpec,
+    /// Output handling, as a DAQ driver would do it.
+    #[serde(default)]
+    pub io: IoSection,
+}
+
+/// Output handling.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IoSection {
+    /// Output value when idle, at start and after faults, V.
+    #[serde(default)]
+    pub safe_output: f64,
+    /// Lowest output the simulated amplifier accepts, V; lower requests are clamped.
+    #[serde(default = "neg_big")]
+    pub output_min: f64,
+    /// Highest output, V.
+    #[serde(default = "big")]
+    pub output_max: f64,
+}
+
+impl Default for IoSection {
+    fn default() -> Self {
+        Self {
+            safe_output: 0.0,
+            output_min: neg_big(),
+            output_max: big(),
+        }
+    }
+}
+
+fn default_rig() -> String {
+    shm_schema::DEFAULT_RIG.to_owned()
+}
+fn big() -> f64 {
+    1e6
+}
+fn neg_big() -> f64 {
+    -1e6
+}
+
+/// A configuration file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SimConfigError {
+    /// TOML syntax or an unknown/mistyped key; the message names key and line.
+    #[error("{origin}: {detail}")]
+    Parse {
+        /// File name or `built-in default`.
+        origin: String,
+        /// toml's message, with line and column.
+        detail: String,
+    },
+    /// A value out of range.
+    #[error("{origin}: {detail}")]
+    Invalid {
+        /// File name.
+        origin: String,
+        /// What is wrong.
+        detail: String,
+    },
+}
+
+impl SimConfig {
+    /// Parses and validates `text`; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, SimConfigError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| SimConfigError::Parse {
+            origin: origin.to_owned(),
+            detail: e.to_string(),
+        })?;
+        let invalid = |detail: String| SimConfigError::Invalid {
+            origin: origin.to_owned(),
+            detail,
+        };
+        shm_schema::ServiceNames::new(&cfg.rig).map_err(|e| invalid(format!("rig: {e}")))?;
+        let io = &cfg.io;
+        if !(io.output_min.is_finite()
+            && io.output_max.is_finite()
+            && io.output_min < io.output_max)
+        {
+            return Err(invalid(format!(
+                "io.output_min ({}) must be below io.output_max ({})",
+                io.output_min, io.output_max
+            )));
+        }
+        if !(io.output_min..=io.output_max).contains(&io.safe_output) {
+            return Err(invalid(format!(
+                "io.safe_output ({}) must lie in [io.output_min, io.output_max]",
+                io.safe_output
+            )));
+        }
+        // Build once at a typical rate so a bad plant is reported at start, not at the
+        // first experiment.
+        cfg.plant.build(1e-4).map_err(|e| invalid(e.to_string()))?;
+        Ok(cfg)
+    }
+}

@@ -1,0 +1,75 @@
+//! `hil-plant-sim`: the simulated stage behind the piezo-hil contract.
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
+use hil_plant_sim::{SimConfig, Simulator, DEFAULT_SIM_CONFIG};
+
+/// Serve the daemon of one rig with a simulated plant, until SIGINT/SIGTERM.
+#[derive(Parser, Debug)]
+#[command(name = "hil-plant-sim", version)]
+struct Args {
+    /// Configuration file (TOML: rig, [plant], [io]); the built-in Nano-OP65 default if absent.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Rig name; overrides the file's.
+    #[arg(long)]
+    rig: Option<String>,
+    /// Pin to this core (keep it off the daemon's).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Print the effective configuration and exit.
+    #[arg(long)]
+    print_config: bool,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let (text, origin) = match &args.config {
+        Some(p) => (
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (DEFAULT_SIM_CONFIG.to_owned(), "built-in default".to_owned()),
+    };
+    let mut config = SimConfig::parse(&text, &origin)?;
+    if let Some(rig) = args.rig {
+        config.rig = rig;
+    }
+    if args.print_config {
+        println!("# from {origin}\n{text}");
+        return Ok(());
+    }
+    let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
+    if let Some(cpu) = args.cpu {
+        hil_rt::apply_current_thread(&hil_rt::RtRequest {
+            cpu: Some(cpu),
+            ..Default::default()
+        })
+        .context("pinning")?;
+    }
+    let ep = Endpoint::new(&config.rig, "hil-plant-sim")?;
+    let link = IoLink::open_io(&ep)?;
+    eprintln!(
+        "hil-plant-sim: serving rig {:?} with {:?} (from {origin})",
+        config.rig, config.plant
+    );
+    let mut sim = Simulator::new(config);
+    let stats = serve(
+        &link,
+        &mut sim,
+        stop,
+        PollPolicy::default(),
+        hil_rt::monotonic_ns,
+    )?;
+    eprintln!(
+        "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults",
+        hil_rt::shutdown::signal_name().unwrap_or("request"),
+        stats.frames,
+        stats.refused,
+        stats.send_failures,
+        sim.faults()
+    );
+    Ok(())
+}
