@@ -8,6 +8,7 @@
 //! - [`hysteresis`]: play and Prandtl–Ishlinskii operators, analytic inverse.
 //! - [`linear`]: SISO state space, exact ZOH and Tustin discretisation.
 //! - [`plant`], [`pi_ff`], [`safety`]: plant models, the chapter 3 controller, limits.
+//! - [`pid`]: the Åström–Wittenmark PID of Hwang et al. (52), integral action restored.
 //! - [`tf_controller`]: any linear controller from a transfer function or matrices
 //!   and its preset [`h_infinity`], the chapter 5 H∞ controller.
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
@@ -21,6 +22,7 @@ pub mod hysteresis;
 pub mod linear;
 pub mod metrics;
 pub mod pi_ff;
+pub mod pid;
 pub mod plant;
 pub mod reference;
 pub mod reproduce;

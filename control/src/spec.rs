@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::ParamError;
 use crate::hysteresis::{nano_op65 as op65, PiInverse, PiOperator, ThresholdConvention};
 use crate::pi_ff::{Integrator, PiFf, PiFfParams};
+use crate::pid::{Pid, PidParams};
 use crate::plant::{nano_op65, Adc, LinearPlant, NanoOp65Options, Sensor};
 use crate::reference::{Reference, SineComponent, Waveform};
 use crate::safety::{Limits, SafetyWrapper};
@@ -31,6 +32,63 @@ pub enum ControllerSpec {
     /// Edardar chapter 5: the H∞ feedback controller (5.10) with `K_ff = 1` and the
     /// nominal inverse, a preset of `linear`.
     HInfinity(HInfinitySpec),
+    /// The Åström–Wittenmark PID of Hwang, Jan & Chen (52), with the corrected `s0`.
+    Pid(PidSpec),
+}
+
+fn pid_default() -> PidParams {
+    PidParams::hwang_52e()
+}
+
+/// Parameters of the `pid` controller; defaults are Hwang et al. (52e), times read as
+/// seconds. `u = kp [b r − y + (1/T_i)∫e + T_d d/dt(−y) filtered by N]`, then the optional
+/// inverse.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PidSpec {
+    /// Proportional gain (default 0.1).
+    #[serde(default = "pid_kp")]
+    pub kp: f64,
+    /// Integral time `T_i`, s (default 3).
+    #[serde(default = "pid_ti")]
+    pub ti: f64,
+    /// Derivative time `T_d`, s (default 20); 0 gives a PI.
+    #[serde(default = "pid_td")]
+    pub td: f64,
+    /// Derivative filter `N` (default 3).
+    #[serde(default = "pid_n")]
+    pub n: f64,
+    /// Set-point weight `b` (default 15, as printed; Åström–Wittenmark advise `b <= 1`).
+    #[serde(default = "pid_b")]
+    pub b: f64,
+    /// Hysteresis inverse applied to the PID output; none: output `u` directly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inverse: Option<InverseSpec>,
+    /// Lower output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_min: Option<f64>,
+    /// Upper output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_max: Option<f64>,
+    /// Largest output change per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit: Option<f64>,
+}
+
+fn pid_kp() -> f64 {
+    pid_default().kp()
+}
+fn pid_ti() -> f64 {
+    pid_default().ti()
+}
+fn pid_td() -> f64 {
+    pid_default().td()
+}
+fn pid_n() -> f64 {
+    pid_default().n()
+}
+fn pid_b() -> f64 {
+    pid_default().b()
 }
 
 /// Where a `linear` controller's coefficients live.
@@ -369,6 +427,12 @@ impl ControllerSpec {
                     limits,
                 ))
             }
+            Self::Pid(s) => {
+                let params = PidParams::new(s.kp, s.ti, s.td, s.n, s.b)?;
+                let inverse = build_inverse(s.inverse.as_ref())?;
+                let limits = Limits::new(s.output_min, s.output_max, s.slew_limit)?;
+                Ok(limited(Pid::new(params, ts, inverse)?, limits))
+            }
             Self::HInfinity(s) => {
                 let system = LinearSystem::TransferFunction {
                     num: &s.num,
@@ -698,6 +762,8 @@ mod tests {
             ("kind = \"linear\"\na = [[0.0, 1.0], [-4.0, -3.0]]\nb = [0.0, 1.0]\nc = [2.0, 1.0]", "linear"),
             ("kind = \"linear\"\ndomain = \"discrete\"\nsample_period = 1e-4\nnum = [0.5, -0.2]\nden = [1.0, -0.9]", "linear"),
             ("kind = \"h-infinity\"", "h-infinity"),
+            ("kind = \"pid\"", "pid"),
+            ("kind = \"pid\"\nkp = 2.0\nti = 0.01\ntd = 0.0\nb = 1.0\ninverse = \"nano-op65\"\noutput_min = -5.0", "pid"),
             ("kind = \"h-infinity\"\ninverse = \"none\"\nfeedforward_gain = 0.5\nprewarp_frequency = 250.0", "h-infinity"),
         ] {
             let spec: ControllerSpec = toml::from_str(text).expect(text);
