@@ -11,11 +11,13 @@
 //! - [`pid`]: the Åström–Wittenmark PID of Hwang et al. (52), integral action restored.
 //! - [`tf_controller`]: any linear controller from a transfer function or matrices
 //!   and its preset [`h_infinity`], the chapter 5 H∞ controller.
+//! - [`bouc_wen`]: Chen et al.'s bimorph plant with Bouc–Wen hysteresis (SI units).
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
 //! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
 //!   results (Edardar Table 3.1) as functions.
 #![deny(missing_docs)]
 
+pub mod bouc_wen;
 pub mod error;
 pub mod h_infinity;
 pub mod hysteresis;

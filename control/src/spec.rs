@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::bouc_wen::{Bimorph, BimorphParams};
 use crate::error::ParamError;
 use crate::hysteresis::{nano_op65 as op65, PiInverse, PiOperator, ThresholdConvention};
 use crate::pi_ff::{Integrator, PiFf, PiFfParams};
@@ -466,6 +467,84 @@ pub enum PlantSpec {
     NanoOp65(NanoOp65Spec),
     /// A linear transfer function only.
     LinearTf(LinearTfSpec),
+    /// Chen et al.'s piezoelectric bimorph with Bouc–Wen hysteresis, input V, output m.
+    Bimorph(BimorphSpec),
+}
+
+fn chen() -> BimorphParams {
+    BimorphParams::CHEN
+}
+fn bw_m() -> f64 {
+    chen().m
+}
+fn bw_b() -> f64 {
+    chen().b
+}
+fn bw_k() -> f64 {
+    chen().k
+}
+fn bw_d() -> f64 {
+    chen().d
+}
+fn bw_alpha() -> f64 {
+    chen().alpha
+}
+fn bw_beta() -> f64 {
+    chen().beta
+}
+fn bw_gamma() -> f64 {
+    chen().gamma
+}
+fn bw_limit() -> f64 {
+    chen().input_limit
+}
+fn bw_substeps() -> u32 {
+    16
+}
+
+/// Parameters of the `bimorph` plant; defaults are Chen et al. eq. (3), SI units.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BimorphSpec {
+    /// Mass, kg.
+    #[serde(default = "bw_m")]
+    pub m: f64,
+    /// Damping, N·s/m.
+    #[serde(default = "bw_b")]
+    pub b: f64,
+    /// Stiffness, N/m.
+    #[serde(default = "bw_k")]
+    pub k: f64,
+    /// Piezoelectric coefficient, m/V.
+    #[serde(default = "bw_d")]
+    pub d: f64,
+    /// Bouc–Wen α.
+    #[serde(default = "bw_alpha")]
+    pub alpha: f64,
+    /// Bouc–Wen β, 1/V.
+    #[serde(default = "bw_beta")]
+    pub beta: f64,
+    /// Bouc–Wen γ, 1/V.
+    #[serde(default = "bw_gamma")]
+    pub gamma: f64,
+    /// Input clipped to ±this, V (default 112.5).
+    #[serde(default = "bw_limit")]
+    pub input_limit: f64,
+    /// RK4 steps per input jump and per sample period (default 16).
+    #[serde(default = "bw_substeps")]
+    pub substeps: u32,
+    /// Sensor noise standard deviation, m.
+    #[serde(default)]
+    pub noise_std: f64,
+    /// ADC resolution; requires `adc_range`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adc_bits: Option<u32>,
+    /// ADC full scale `[min, max]`, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adc_range: Option<[f64; 2]>,
+    /// Noise seed.
+    #[serde(default)]
+    pub seed: u64,
 }
 
 /// Parameters of the `nano-op65` plant.
@@ -520,6 +599,24 @@ impl PlantSpec {
         self.build_inner(ts).map_err(|e| e.within("plant"))
     }
 
+    /// The `kind` as written in files, e.g. `"nano-op65"`.
+    pub fn kind_name(&self) -> &'static str {
+        match self {
+            Self::NanoOp65(_) => "nano-op65",
+            Self::LinearTf(_) => "linear-tf",
+            Self::Bimorph(_) => "bimorph",
+        }
+    }
+
+    /// Sets the noise seed, whatever the kind.
+    pub fn set_seed(&mut self, seed: u64) {
+        match self {
+            Self::NanoOp65(s) => s.seed = seed,
+            Self::LinearTf(s) => s.seed = seed,
+            Self::Bimorph(s) => s.seed = seed,
+        }
+    }
+
     fn build_inner(&self, ts: f64) -> Result<Box<dyn Plant>, ParamError> {
         match self {
             Self::NanoOp65(s) => {
@@ -535,6 +632,20 @@ impl PlantSpec {
             Self::LinearTf(s) => {
                 let sensor = Sensor::new(s.noise_std, adc(s.adc_bits, s.adc_range)?, s.seed)?;
                 Ok(Box::new(LinearPlant::from_tf(&s.num, &s.den, ts, sensor)?))
+            }
+            Self::Bimorph(s) => {
+                let params = BimorphParams {
+                    m: s.m,
+                    b: s.b,
+                    k: s.k,
+                    d: s.d,
+                    alpha: s.alpha,
+                    beta: s.beta,
+                    gamma: s.gamma,
+                    input_limit: s.input_limit,
+                };
+                let sensor = Sensor::new(s.noise_std, adc(s.adc_bits, s.adc_range)?, s.seed)?;
+                Ok(Box::new(Bimorph::new(params, ts, s.substeps, sensor)?))
             }
         }
     }
@@ -742,6 +853,17 @@ mod tests {
             toml::from_str("kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]")
                 .unwrap();
         assert_eq!(p.build(1e-5).unwrap().name(), "linear-tf");
+        let mut p: PlantSpec = toml::from_str(
+            "kind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-1e-4, 1e-4]",
+        )
+        .unwrap();
+        assert_eq!(p.build(1e-4).unwrap().name(), "bimorph");
+        assert_eq!(p.kind_name(), "bimorph");
+        p.set_seed(7);
+        let PlantSpec::Bimorph(b) = &p else { panic!() };
+        assert_eq!((b.seed, b.k, b.substeps), (7, 4385.0, 16));
+        let p: PlantSpec = toml::from_str("kind = \"bimorph\"\ngamma = 0.5").unwrap();
+        assert_eq!(p.build(1e-4).err().unwrap().field, "plant.gamma");
         for r in [
             "kind = \"sum-of-sines\"\ncomponents = [{ amplitude = 1.0, frequency = 25.0 }, { amplitude = 2.0, frequency = 50.0, phase = 0.5 }]",
             "kind = \"triangle\"\namplitude = 1.0\nfrequency = 5.0",

@@ -30,6 +30,9 @@ fn controllers() -> Vec<Box<dyn Controller>> {
         "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"",
         "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"\noutput_min = -1.0\noutput_max = 1.0\nslew_limit = 1000.0",
         "kind = \"pi-ff\"\nkp = 0.5\nki = 10.0\nintegrator = \"forward-euler\"",
+        "kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]\nfeedforward_gain = 1.0",
+        "kind = \"h-infinity\"\noutput_min = -10.0\noutput_max = 10.0",
+        "kind = \"pid\"\nkp = 1e5\nti = 0.01\ntd = 1e-4\nb = 1.0\noutput_min = -112.5\noutput_max = 112.5",
     ]
     .iter()
     .map(|s| toml::from_str::<ControllerSpec>(s).unwrap().build(TS).unwrap())
@@ -41,6 +44,9 @@ fn plants() -> Vec<Box<dyn Plant>> {
         "kind = \"nano-op65\"\nweight_perturbation = 0.15",
         "kind = \"nano-op65\"\nnoise_std = 0.01\nadc_bits = 16\nadc_range = [-50.0, 50.0]\nseed = 4",
         "kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]\nnoise_std = 0.001",
+        "kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]",
+        "kind = \"nano-op65\"",
+        "kind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-1e-4, 1e-4]",
     ]
     .iter()
     .map(|s| toml::from_str::<PlantSpec>(s).unwrap().build(TS).unwrap())
@@ -52,6 +58,7 @@ fn steps_and_eval_do_not_allocate() {
     let refs: Vec<_> = references().iter().map(|s| s.build().unwrap()).collect();
     let mut ctrls = controllers();
     let mut plants = plants();
+    assert_eq!(ctrls.len(), plants.len());
     assert!(is_installed());
     let (sink, counts) = count_in_this_thread(|| {
         let mut sink = 0.0;
@@ -62,7 +69,7 @@ fn steps_and_eval_do_not_allocate() {
             }
             for (i, c) in ctrls.iter_mut().enumerate() {
                 let p = &mut plants[i];
-                let rs = refs[i].eval(t);
+                let rs = refs[i % refs.len()].eval(t);
                 let y = p.measure();
                 let u = c.step(&CycleInput {
                     t,
