@@ -1,15 +1,16 @@
-//! `hil-daemon`: the real-time loop of one rig.
+//! The `hil-daemon` program (also `hil daemon`): the real-time loop of one rig. It lives
+//! in the library so the `hil` client can run it as a child process of its own binary.
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::config::{DaemonConfig, OnPeerLost, DEFAULT_DAEMON_CONFIG};
+use crate::cycle::{EndReason, RunControl};
+use crate::experiment::Experiment;
+use crate::service::{rt_request, spawn_cycle_thread, CycleThread, Finished, Job};
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use hil_daemon::config::{DaemonConfig, OnPeerLost, DEFAULT_DAEMON_CONFIG};
-use hil_daemon::cycle::{EndReason, RunControl};
-use hil_daemon::experiment::Experiment;
-use hil_daemon::service::{rt_request, spawn_cycle_thread, CycleThread, Finished, Job};
 use hil_exchange::{ControlServer, Endpoint};
 use shm_schema::*;
 
@@ -35,18 +36,19 @@ struct Args {
     once: Option<PathBuf>,
 }
 
-fn main() {
-    match real_main() {
-        Ok(code) => std::process::exit(code),
+/// Runs the program with `args` (program name first); returns the exit status.
+pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
+    match real_main(args) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("hil-daemon: {e:#}");
-            std::process::exit(1);
+            1
         }
     }
 }
 
-fn real_main() -> Result<i32> {
-    let args = Args::parse();
+fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
+    let args = Args::parse_from(args);
     let (text, origin) = match &args.config {
         Some(p) => (
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,

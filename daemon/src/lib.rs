@@ -3,6 +3,7 @@
 //! `hil` client use the same pieces.
 #![deny(missing_docs)]
 
+pub mod app;
 pub mod config;
 pub mod cycle;
 mod error;

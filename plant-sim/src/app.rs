@@ -1,10 +1,12 @@
-//! `hil-plant-sim`: the simulated stage behind the piezo-hil contract.
+//! The `hil-plant-sim` program (also `hil plant-sim`): the simulated stage behind the
+//! piezo-hil contract. It lives in the library so the `hil` client can run it as a child
+//! process of its own binary.
 use std::path::PathBuf;
 
+use crate::{SimConfig, Simulator, DEFAULT_SIM_CONFIG};
 use anyhow::{Context, Result};
 use clap::Parser;
 use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
-use hil_plant_sim::{SimConfig, Simulator, DEFAULT_SIM_CONFIG};
 
 /// Serve the daemon of one rig with a simulated plant, until SIGINT/SIGTERM.
 #[derive(Parser, Debug)]
@@ -24,8 +26,19 @@ struct Args {
     print_config: bool,
 }
 
-fn main() -> Result<()> {
-    let args = Args::parse();
+/// Runs the program with `args` (program name first); returns the exit status.
+pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
+    match real_main(args) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("hil-plant-sim: {e:#}");
+            1
+        }
+    }
+}
+
+fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
+    let args = Args::parse_from(args);
     let (text, origin) = match &args.config {
         Some(p) => (
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,

@@ -4,6 +4,7 @@
 //! deterministic and independent of wall-clock time.
 #![deny(missing_docs)]
 
+pub mod app;
 mod config;
 
 pub use config::{SimConfig, SimConfigError, DEFAULT_SIM_CONFIG};
@@ -144,16 +145,20 @@ impl IoHandler for Simulator {
     }
 }
 
-fn plant_name(spec: &PlantSpec) -> &'static str {
-    match spec {
-        PlantSpec::NanoOp65(_) => "nano-op65",
-        PlantSpec::LinearTf(_) => "linear-tf",
-    }
+// Through the spec's serde form, so new plant kinds in hil-control need no change here.
+fn plant_name(spec: &PlantSpec) -> String {
+    toml::Value::try_from(spec)
+        .ok()
+        .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_owned))
+        .unwrap_or_else(|| "plant".to_owned())
 }
 
 fn set_seed(spec: &mut PlantSpec, seed: u64) {
-    match spec {
-        PlantSpec::NanoOp65(s) => s.seed = seed,
-        PlantSpec::LinearTf(s) => s.seed = seed,
+    if let Ok(toml::Value::Table(mut t)) = toml::Value::try_from(&*spec) {
+        // A plant without a seed (no noise source) rejects the key and stays as it is.
+        t.insert("seed".into(), toml::Value::Integer(seed as i64));
+        if let Ok(with_seed) = toml::Value::Table(t).try_into::<PlantSpec>() {
+            *spec = with_seed;
+        }
     }
 }
