@@ -1,0 +1,240 @@
+//! Properties every controller and every plant must have, run against every
+//! `ControllerSpec` and `PlantSpec` variant (a new variant fails to compile here until it
+//! is listed): reset reproduces the trace, finite inputs give finite outputs, stepping
+//! does not allocate; and the bumpless retunes that exist do not jump inside the loop.
+
+use hil_control::h_infinity;
+use hil_control::hysteresis::PiInverse;
+use hil_control::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
+use hil_control::reference::Reference;
+use hil_control::rng::Rng;
+use hil_control::sim::run_trace;
+use hil_control::spec::{ControllerSpec, PlantSpec};
+use hil_control::{Controller, CycleInput, Plant};
+use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator::new();
+
+const TS: f64 = 2e-5;
+
+/// Exhaustive on purpose: adding a variant breaks this until `CONTROLLERS` covers it.
+fn controller_variant(s: &ControllerSpec) -> usize {
+    match s {
+        ControllerSpec::PiFf(_) => 0,
+        ControllerSpec::Linear(_) => 1,
+        ControllerSpec::HInfinity(_) => 2,
+        ControllerSpec::Pid(_) => 3,
+    }
+}
+const CONTROLLER_VARIANTS: usize = 4;
+
+fn plant_variant(s: &PlantSpec) -> usize {
+    match s {
+        PlantSpec::NanoOp65(_) => 0,
+        PlantSpec::LinearTf(_) => 1,
+        PlantSpec::Bimorph(_) => 2,
+    }
+}
+const PLANT_VARIANTS: usize = 3;
+
+/// Each kind, with and without inverse and limits.
+const CONTROLLERS: &[&str] = &[
+    "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"",
+    "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\noutput_min = -8.0\noutput_max = 8.0\nslew_limit = 2e4",
+    "kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]\nfeedforward_gain = 1.0\ninverse = \"nano-op65\"",
+    "kind = \"linear\"\na = [[0.0, 1.0], [-4.1e4, -376.0]]\nb = [0.0, 1.0]\nc = [1.62e6, 2700.0]\ndiscretisation = \"zoh\"",
+    "kind = \"linear\"\ndomain = \"discrete\"\nsample_period = 2e-5\nnum = [0.5, -0.2]\nden = [1.0, -0.9]\noutput_max = 5.0",
+    "kind = \"h-infinity\"",
+    "kind = \"h-infinity\"\ninverse = \"none\"\nprewarp_frequency = 250.0\noutput_min = -8.0\noutput_max = 8.0",
+    "kind = \"pid\"",
+    "kind = \"pid\"\nkp = 0.2\nti = 0.002\ntd = 1e-5\nn = 10.0\nb = 1.0\ninverse = \"nano-op65\"",
+    "kind = \"pid\"\nkp = 0.2\nti = 0.002\ntd = 0.0\noutput_min = -8.0\noutput_max = 8.0",
+];
+
+const PLANTS: &[&str] = &[
+    "kind = \"nano-op65\"\nweight_perturbation = 0.15\nnoise_std = 0.005\nadc_bits = 18\nadc_range = [-40.0, 40.0]\nseed = 11",
+    "kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]\nnoise_std = 0.001\nseed = 2",
+    "kind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-1e-4, 1e-4]\nseed = 3",
+];
+
+fn controller_specs() -> Vec<ControllerSpec> {
+    let specs: Vec<ControllerSpec> = CONTROLLERS
+        .iter()
+        .map(|s| toml::from_str(s).expect(s))
+        .collect();
+    for v in 0..CONTROLLER_VARIANTS {
+        assert!(
+            specs.iter().any(|s| controller_variant(s) == v),
+            "controller variant {v} untested"
+        );
+    }
+    specs
+}
+
+fn plant_specs() -> Vec<PlantSpec> {
+    let specs: Vec<PlantSpec> = PLANTS.iter().map(|s| toml::from_str(s).expect(s)).collect();
+    for v in 0..PLANT_VARIANTS {
+        assert!(
+            specs.iter().any(|s| plant_variant(s) == v),
+            "plant variant {v} untested"
+        );
+    }
+    specs
+}
+
+fn nano() -> Box<dyn Plant> {
+    toml::from_str::<PlantSpec>(PLANTS[0])
+        .unwrap()
+        .build(TS)
+        .unwrap()
+}
+
+#[test]
+fn every_controller_reset_reproduces_the_trace() {
+    let r = Reference::sine(25.0, 20.0, 0.0, 0.0).unwrap();
+    for (spec, text) in controller_specs().iter().zip(CONTROLLERS) {
+        let mut c = spec.build(TS).expect(text);
+        let mut p = nano();
+        let a = run_trace(p.as_mut(), c.as_mut(), &r, TS, 10_000).unwrap();
+        p.reset();
+        c.reset();
+        let b = run_trace(p.as_mut(), c.as_mut(), &r, TS, 10_000).unwrap();
+        assert_eq!(a, b, "{text}");
+    }
+}
+
+#[test]
+fn every_controller_gives_finite_outputs_on_finite_inputs() {
+    for (spec, text) in controller_specs().iter().zip(CONTROLLERS) {
+        let mut c = spec.build(TS).expect(text);
+        let mut rng = Rng::new(5);
+        for k in 0..20_000 {
+            let u = c.step(&CycleInput {
+                t: k as f64 * TS,
+                r: 1e3 * rng.gaussian(),
+                r_dot: 1e3 * rng.gaussian(),
+                r_ddot: 0.0,
+                y: 1e3 * rng.gaussian(),
+            });
+            assert!(u.is_finite(), "{text}: step {k} gave {u}");
+            c.applied(u.clamp(-100.0, 100.0));
+        }
+    }
+}
+
+#[test]
+fn every_controller_and_plant_steps_without_allocating() {
+    assert!(is_installed());
+    let mut ctrls: Vec<Box<dyn Controller>> = controller_specs()
+        .iter()
+        .map(|s| s.build(TS).unwrap())
+        .collect();
+    let mut plants: Vec<Box<dyn Plant>> =
+        plant_specs().iter().map(|s| s.build(TS).unwrap()).collect();
+    let r = Reference::sine(10.0, 50.0, 0.0, 0.0).unwrap();
+    let steps = 20_000;
+    let (sink, counts) = count_in_this_thread(|| {
+        let mut sink = 0.0;
+        for k in 0..steps {
+            let t = k as f64 * TS;
+            let rs = r.eval(t);
+            for (i, c) in ctrls.iter_mut().enumerate() {
+                let p = &mut plants[i % PLANTS.len()];
+                let y = p.measure();
+                let u = c.step(&CycleInput {
+                    t,
+                    r: rs.r,
+                    r_dot: rs.r_dot,
+                    r_ddot: rs.r_ddot,
+                    y,
+                });
+                c.applied(u);
+                p.step(u);
+                sink += p.true_output() + u;
+            }
+        }
+        sink
+    });
+    assert!(sink.is_finite());
+    assert!(
+        counts.is_zero(),
+        "{counts:?} in {steps} cycles of {} controllers",
+        ctrls.len()
+    );
+}
+
+#[test]
+fn every_plant_reset_reproduces_and_stays_finite() {
+    for (spec, text) in plant_specs().iter().zip(PLANTS) {
+        let mut p = spec.build(TS).expect(text);
+        let mut rng = Rng::new(8);
+        let inputs: Vec<f64> = (0..5_000).map(|_| 50.0 * rng.gaussian()).collect();
+        let run = |p: &mut Box<dyn Plant>| -> Vec<(f64, f64)> {
+            inputs
+                .iter()
+                .map(|&u| {
+                    let y = p.measure();
+                    p.step(u);
+                    (y, p.true_output())
+                })
+                .collect()
+        };
+        let a = run(&mut p);
+        p.reset();
+        let b = run(&mut p);
+        assert_eq!(a, b, "{text}");
+        assert!(
+            a.iter().all(|(y, t)| y.is_finite() && t.is_finite()),
+            "{text}"
+        );
+    }
+}
+
+#[test]
+fn h_infinity_feedforward_change_in_the_loop_is_bumpless() {
+    let mut plant = nano_op65(
+        &NanoOp65Options {
+            weight_perturbation: 0.15,
+            ..Default::default()
+        },
+        TS,
+    )
+    .unwrap();
+    let inv = PiInverse::new(&nano_op65_hysteresis(Default::default()));
+    let mut c = h_infinity::controller(TS, Some(inv)).unwrap();
+    let r = Reference::sine(25.0, 10.0, 0.0, 0.0).unwrap();
+    let mut u_d = Vec::new();
+    let step =
+        |plant: &mut dyn Plant, c: &mut hil_control::tf_controller::LinearController, k: usize| {
+            let rs = r.eval(k as f64 * TS);
+            let y = plant.measure();
+            let u = c.step(&CycleInput {
+                t: k as f64 * TS,
+                r: rs.r,
+                y,
+                ..Default::default()
+            });
+            plant.step(u);
+            c.last_u_d()
+        };
+    // Switch at the sine's peak (k·T = 25 ms), where |Δg·r| is largest.
+    for k in 0..1250 {
+        u_d.push(step(&mut plant, &mut c, k));
+    }
+    let typical = u_d[u_d.len() - 200..]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    let before = *u_d.last().unwrap();
+    c.retune(c.params().with_feedforward_gain(0.5).unwrap())
+        .unwrap();
+    let after = step(&mut plant, &mut c, 1250);
+    let jump = (after - before).abs();
+    // A plain switch would jump by |Δg·r| = 0.5 · 25 = 12.5.
+    assert!(
+        jump < 1.5 * typical + 1e-9,
+        "jump {jump}, typical {typical}"
+    );
+    assert!(typical < 0.1, "{typical}");
+}
