@@ -16,14 +16,12 @@
 //! With `T_d = 0`, (52b) gives `a_d = −1`, a pole at `z = −1` that cancels only on
 //! paper; we then use `a_d = b_d = 0` (the same transfer function, a PI).
 
-use serde::{Deserialize, Serialize};
-
 use crate::error::{finite, non_negative, positive, sample_period, ParamError};
 use crate::hysteresis::PiInverse;
 use crate::{Controller, CycleInput};
 
 /// Validated PID parameters (times in seconds).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PidParams {
     kp: f64,
     ti: f64,
