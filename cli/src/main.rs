@@ -327,7 +327,16 @@ fn demo(
         );
         daemon_args.push("--no-rt".into());
     }
-    let mut sim_args: Vec<String> = vec!["plant-sim".into(), "--rig".into(), rig.clone()];
+    // The simulator stays off the daemon's core: a SCHED_FIFO daemon busy-polling for a
+    // reply would otherwise keep it from running.
+    let other_core = if cfg.realtime.cpu == 0 { 1 } else { 0 };
+    let mut sim_args: Vec<String> = vec![
+        "plant-sim".into(),
+        "--rig".into(),
+        rig.clone(),
+        "--cpu".into(),
+        other_core.to_string(),
+    ];
     if let Some(p) = &plant_config {
         sim_args.push("--config".into());
         sim_args.push(p.display().to_string());

@@ -140,8 +140,9 @@ pub struct RunOutcome {
     pub eval_start_s: f64,
     /// The timing histograms.
     pub timing: Timing,
-    /// Cycles from the first missed sample of the final outage to the safe output (0 =
-    /// within the cycle that detected it); `None` if no outage ended the run.
+    /// Cycles from the first missed sample of an outage still open at the end of the run to
+    /// the first cycle that sent the safe output (0: the very cycle that missed its
+    /// sample); `None` if the run did not end in an outage.
     pub cycles_to_safe: Option<u64>,
 }
 
@@ -255,6 +256,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     let mut u_prev = safe;
     let mut consecutive_missed: u32 = 0;
     let mut outage_start: Option<u64> = None;
+    let mut outage_safe_at: Option<u64> = None;
     let start = clock.now()
         + if realtime {
             10 * period.max(100_000)
@@ -363,6 +365,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
             Some(up) => {
                 consecutive_missed = 0;
                 outage_start = None;
+                outage_safe_at = None;
                 out.timing.exchange.record(t_rx - t_req);
                 let y = up.inputs[0];
                 let raw = prep.controller.step(&CycleInput {
@@ -396,6 +399,9 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
                         MissedSample::Safe => safe,
                     }
                 };
+                if u == safe {
+                    outage_safe_at.get_or_insert(k);
+                }
                 (f64::NAN, u)
             }
         };
@@ -456,7 +462,6 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         ctl.overruns.store(out.overruns, Ordering::Relaxed);
 
         if consecutive_missed >= f.peer_lost_after {
-            out.cycles_to_safe = outage_start.map(|s| k - s);
             out.end = EndReason::PeerLost(format!(
                 "{consecutive_missed} consecutive samples missed (from cycle {}); outputs put \
                  at the safe value {safe}",
@@ -473,10 +478,10 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     // Safe state, whatever happened.
     let safe_frame = Downlink::new(DOWNLINK_SAFE, Header::new(k, clock.now(), 0), &[safe]);
     let _ = port.send(&safe_frame);
-    if out.cycles_to_safe.is_none() {
-        if let Some(s) = outage_start {
-            out.cycles_to_safe = Some(k.saturating_sub(s));
-        }
+    // An outage still open at the end: how many cycles it took to reach the safe output
+    // (the closing safe frame counts if the fallback never got there).
+    if let Some(s) = outage_start {
+        out.cycles_to_safe = Some(outage_safe_at.unwrap_or(k).saturating_sub(s));
     }
     out.metrics = acc.finish();
     out
