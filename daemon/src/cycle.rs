@@ -292,6 +292,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
             break;
         }
         let mut flags = 0u32;
+        let mut wake_latency = 0u64;
         // --- wait for the deadline
         let deadline = start + k * period;
         let wake = if realtime {
@@ -299,14 +300,17 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
             let now = clock.now();
             // A deadline passed by whole periods is an overrun: skip those cycles so
             // experiment time stays true to the wall clock, and count every one.
-            let behind = (now - deadline) / period;
+            // Latency against the deadline this wake-up was for, before any skipping, so
+            // the histogram shows the real worst case.
+            wake_latency = now.saturating_sub(deadline);
+            out.timing.wake_latency.record(wake_latency);
+            let behind = now.saturating_sub(deadline) / period;
             if behind > 0 {
                 let skip = behind.min(exp.cycles - 1 - k);
                 out.overruns += behind;
                 flags |= TELEMETRY_OVERRUN;
                 k += skip;
             }
-            out.timing.wake_latency.record(now - (start + k * period));
             now
         } else {
             clock.now()
@@ -442,11 +446,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         rec.y = y;
         rec.u = u;
         rec.e = e;
-        rec.wake_latency_ns = if realtime {
-            wake.saturating_sub(deadline)
-        } else {
-            0
-        };
+        rec.wake_latency_ns = wake_latency;
         rec.exchange_ns = t_rx - t_req;
         rec.compute_ns = t_comp - t_rx;
         rec.sample_to_actuation_ns = sample
