@@ -265,22 +265,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         };
     let mut k: u64 = 0;
     let mut prev_wake: Option<u64> = None;
-    let mut rec = Telemetry {
-        header: Header::new(0, 0, 0),
-        t: 0.0,
-        r: 0.0,
-        y: 0.0,
-        u: 0.0,
-        e: 0.0,
-        wake_latency_ns: 0,
-        exchange_ns: 0,
-        compute_ns: 0,
-        sample_to_actuation_ns: 0,
-        overruns: 0,
-        missed_samples: 0,
-        flags: 0,
-        reserved: 0,
-    };
+    let mut rec = Telemetry::new(Header::new(0, 0, 0));
 
     while k < exp.cycles {
         if ctl.stop.load(Ordering::Relaxed) {

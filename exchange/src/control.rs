@@ -4,10 +4,7 @@ use std::time::Instant;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
-use shm_schema::{
-    ControlAnswer, ControlRequest, FrameError, Header, ANSWER_OK, MAX_ANSWER_BYTES,
-    MAX_EXPERIMENT_BYTES,
-};
+use shm_schema::{ControlAnswer, ControlRequest, FrameError, Header, MAX_EXPERIMENT_BYTES};
 
 use crate::endpoint::port_error;
 use crate::{Endpoint, ExchangeError};
@@ -90,7 +87,7 @@ impl ControlServer {
                 }
             };
             let request = active.payload();
-            let mut answer = Box::new(empty_answer(request.header.seq));
+            let mut answer = Box::new(ControlAnswer::empty(request.header.seq));
             handle(request, &mut answer);
             let response = active.loan_uninit().map_err(|_| ExchangeError::Send {
                 service: "control",
@@ -105,22 +102,6 @@ impl ControlServer {
                 })?;
             n += 1;
         }
-    }
-}
-
-/// An answer with no text, for the request numbered `seq`.
-pub fn empty_answer(seq: u64) -> ControlAnswer {
-    ControlAnswer {
-        header: Header::new(seq, 0, 0),
-        code: ANSWER_OK,
-        state: 0,
-        cycles_done: 0,
-        cycles_total: 0,
-        missed_samples: 0,
-        overruns: 0,
-        len: 0,
-        reserved: 0,
-        text: [0; MAX_ANSWER_BYTES],
     }
 }
 

@@ -127,22 +127,7 @@ fn telemetry_losses_are_counted_from_sequence_gaps() {
     let ep = Endpoint::new(&rig, "test-daemon").unwrap();
     let mut publisher = TelemetryPublisher::open(&ep).unwrap();
     let mut sub = TelemetrySubscriber::open(&ep).unwrap();
-    let rec = |seq| Telemetry {
-        header: Header::new(seq, 0, 0),
-        t: 0.0,
-        r: 0.0,
-        y: 0.0,
-        u: 0.0,
-        e: 0.0,
-        wake_latency_ns: 0,
-        exchange_ns: 0,
-        compute_ns: 0,
-        sample_to_actuation_ns: 0,
-        overruns: 0,
-        missed_samples: 0,
-        flags: 0,
-        reserved: 0,
-    };
+    let rec = |seq| Telemetry::new(Header::new(seq, 0, 0));
     for seq in [0, 1, 2, 5, 6] {
         publisher.publish(&rec(seq));
     }

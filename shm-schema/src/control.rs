@@ -141,6 +141,22 @@ impl ControlRequest {
 }
 
 impl ControlAnswer {
+    /// An answer with no text for the request numbered `seq`.
+    pub const fn empty(seq: u64) -> Self {
+        Self {
+            header: Header::new(seq, 0, 0),
+            code: ANSWER_OK,
+            state: 0,
+            cycles_done: 0,
+            cycles_total: 0,
+            missed_samples: 0,
+            overruns: 0,
+            len: 0,
+            reserved: 0,
+            text: [0; MAX_ANSWER_BYTES],
+        }
+    }
+
     /// Writes `text` into the answer; an over-long text is cut at a character boundary
     /// and marked, since an answer must always go out.
     pub fn set_text_lossy(&mut self, text: &str) {

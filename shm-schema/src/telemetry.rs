@@ -48,3 +48,25 @@ pub struct Telemetry {
     /// Reserved, zero.
     pub reserved: u32,
 }
+
+impl Telemetry {
+    /// A record with `header` and every value zero.
+    pub const fn new(header: Header) -> Self {
+        Self {
+            header,
+            t: 0.0,
+            r: 0.0,
+            y: 0.0,
+            u: 0.0,
+            e: 0.0,
+            wake_latency_ns: 0,
+            exchange_ns: 0,
+            compute_ns: 0,
+            sample_to_actuation_ns: 0,
+            overruns: 0,
+            missed_samples: 0,
+            flags: 0,
+            reserved: 0,
+        }
+    }
+}

@@ -55,18 +55,7 @@ fn texts_round_trip_and_long_answers_are_cut_not_lost() {
     assert_eq!(req.validated_text().unwrap(), "rate_hz = 1000\n");
     assert!(req.set_text(&"x".repeat(MAX_EXPERIMENT_BYTES + 1)).is_err());
 
-    let mut ans = ControlAnswer {
-        header: Header::new(1, 0, 0),
-        code: ANSWER_OK,
-        state: STATE_IDLE,
-        cycles_done: 0,
-        cycles_total: 0,
-        missed_samples: 0,
-        overruns: 0,
-        len: 0,
-        reserved: 0,
-        text: [0; MAX_ANSWER_BYTES],
-    };
+    let mut ans = ControlAnswer::empty(1);
     ans.set_text_lossy(&"é".repeat(MAX_ANSWER_BYTES));
     let t = ans.validated_text().unwrap();
     assert!(t.ends_with("[cut]") && t.len() <= MAX_ANSWER_BYTES);
