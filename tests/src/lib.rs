@@ -9,14 +9,15 @@ use hil_daemon::experiment::Experiment;
 use hil_exchange::{DaemonLink, Endpoint, Loopback};
 use hil_plant_sim::{SimConfig, Simulator};
 
-/// The multi-call `hil` binary of this build (`cargo test --workspace` builds it).
+/// The multi-call `hil` program of this build: this package's `hil-under-test` binary,
+/// which cargo builds beside the test executables whenever this package is tested.
 pub fn hil_binary() -> PathBuf {
     let exe = std::env::current_exe().expect("current_exe");
     let dir = exe.parent().and_then(|d| d.parent()).expect("target dir");
-    let bin = dir.join("hil");
+    let bin = dir.join("hil-under-test");
     assert!(
         bin.exists(),
-        "{} is missing: run the tests with `cargo test --workspace` so the binaries are built",
+        "{} is missing: run the tests with cargo so the binary is built",
         bin.display()
     );
     bin
