@@ -18,15 +18,12 @@ fn the_cycle_does_not_allocate() {
     let mut link = DaemonLink::open_daemon(&ep).unwrap();
     let mut telemetry = TelemetryPublisher::open(&ep).unwrap();
     let shutdown = std::sync::atomic::AtomicBool::new(false);
-    let mut counts = Vec::new();
-    // Same experiment, two lengths: setup and teardown allocate the same either way, so
-    // any difference is what the extra cycles allocated.
-    for (i, cycles) in [(0, 10_000u64), (1, 10_000), (2, 110_000)] {
+    let mut measure = |cycles: u64| {
         let exp = table_3_1_experiment(50.0, 100_000.0, cycles as f64 / 100_000.0, 1.0);
         assert_eq!(exp.cycles, cycles);
         let mut prep = exp.prepare().unwrap();
         let ctl = RunControl::default();
-        let (out, c) = count_in_this_thread(|| {
+        count_in_this_thread(|| {
             run(
                 &mut link,
                 &mut prep,
@@ -35,18 +32,34 @@ fn the_cycle_does_not_allocate() {
                 &shutdown,
                 &Monotonic,
             )
-        });
-        if i == 0 && matches!(out.end, EndReason::NoPeer(_)) {
-            // The simulator may still be starting; the first run is a warm-up anyway.
-            continue;
+        })
+    };
+    // Warm-up until the simulator answers: first use of the ports and lazy state allocate.
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    loop {
+        let (out, c) = measure(10_000);
+        println!("warm-up: {:?}, {c:?}", out.end);
+        if out.end == EndReason::Completed {
+            break;
         }
+        assert!(
+            matches!(out.end, EndReason::NoPeer(_)) && std::time::Instant::now() < until,
+            "{:?}",
+            out.end
+        );
+    }
+    // Same experiment, two lengths: setup and teardown allocate the same either way, so
+    // any difference is what the extra cycles allocated.
+    let mut counts = Vec::new();
+    for cycles in [10_000u64, 110_000] {
+        let (out, c) = measure(cycles);
         assert_eq!(out.end, EndReason::Completed, "{:?}", out.end);
         assert_eq!(out.cycles_done, cycles);
         println!("{cycles} cycles: {c:?}");
         counts.push((cycles, c));
     }
-    let (n_short, short) = counts[counts.len() - 2];
-    let (n_long, long) = counts[counts.len() - 1];
+    let (n_short, short) = counts[0];
+    let (n_long, long) = counts[1];
     assert_eq!(
         (long.allocs, long.reallocs),
         (short.allocs, short.reallocs),
