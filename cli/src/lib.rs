@@ -126,6 +126,19 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
                 ans.missed_samples,
                 ans.overruns
             );
+            let detail: serde_json::Value =
+                serde_json::from_str(ans.validated_text()?).unwrap_or_default();
+            match detail.get("io_peer") {
+                Some(serde_json::Value::Null) => {
+                    println!("I/O peer: has never answered (is hil-plant-sim or hil-daq running?)")
+                }
+                Some(p) => println!(
+                    "I/O peer: last answer {:.0} ms ago, status 0x{:x}",
+                    p["last_answer_ms_ago"].as_f64().unwrap_or(f64::NAN),
+                    p["status"].as_u64().unwrap_or(0)
+                ),
+                None => {}
+            }
             Ok(0)
         }
         Cmd::Stop => simple(rig, CONTROL_STOP),
@@ -340,6 +353,13 @@ fn demo(
         "--cpu".into(),
         other_core.to_string(),
     ];
+    // In realtime the simulator stands in for a DAQ driver and gets real-time priority
+    // too (below the daemon's); it sleeps between deadlines, so it is not throttled. In
+    // lockstep it spins, and would be, so it stays an ordinary process there.
+    if missing.is_empty() && exp.file.mode == hil_daemon::experiment::Mode::Realtime {
+        sim_args.push("--priority".into());
+        sim_args.push((cfg.realtime.priority - 10).max(1).to_string());
+    }
     if let Some(p) = &plant_config {
         sim_args.push("--config".into());
         sim_args.push(p.display().to_string());

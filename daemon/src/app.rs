@@ -301,5 +301,18 @@ fn handle(
     } else {
         ans.state = STATE_IDLE;
     }
-    let _ = cycle.peer.last_answer_ns.load(Ordering::Relaxed);
+    if req.command == CONTROL_STATUS && ans.len == 0 {
+        // No summary to report: say whether the I/O peer answers the idle heartbeat.
+        let last = cycle.peer.last_answer_ns.load(Ordering::Relaxed);
+        let peer = if last == 0 {
+            serde_json::Value::Null
+        } else {
+            let ago_ms = hil_rt::monotonic_ns().saturating_sub(last) as f64 * 1e-6;
+            serde_json::json!({
+                "last_answer_ms_ago": ago_ms,
+                "status": cycle.peer.last_status.load(Ordering::Relaxed),
+            })
+        };
+        ans.set_text_lossy(&serde_json::json!({ "io_peer": peer }).to_string());
+    }
 }

@@ -305,10 +305,13 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         }
         prev_wake = Some(wake);
         let deadline = start + k * period;
+        // The deadline travels with the frames so an I/O process can sleep until just
+        // before the next one; lockstep has none (0), its peer must answer at once.
+        let frame_deadline = if realtime { deadline } else { 0 };
 
         // --- read: request the sample of cycle k and poll for it
         let t_req = clock.now();
-        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(k, t_req, deadline), &[]);
+        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(k, t_req, frame_deadline), &[]);
         if let Err(e) = port.send(&req) {
             out.end = EndReason::Transport(e.to_string());
             break;
@@ -398,7 +401,11 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         out.timing.compute.record(t_comp - t_rx);
 
         // --- write: actuate
-        let act = Downlink::new(DOWNLINK_ACTUATE, Header::new(k, t_comp, deadline), &[u]);
+        let act = Downlink::new(
+            DOWNLINK_ACTUATE,
+            Header::new(k, t_comp, frame_deadline),
+            &[u],
+        );
         if let Err(e) = port.send(&act) {
             out.end = EndReason::Transport(e.to_string());
             break;

@@ -1,7 +1,9 @@
 use core::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use shm_schema::{Downlink, Header, Uplink, STATUS_FRAME_REFUSED, UPLINK_STATUS};
+use shm_schema::{
+    Downlink, Header, Uplink, DOWNLINK_ACTUATE, DOWNLINK_BEGIN, STATUS_FRAME_REFUSED, UPLINK_STATUS,
+};
 
 use crate::{ExchangeError, IoLink};
 
@@ -34,6 +36,11 @@ pub struct PollPolicy {
     pub spin_for: Duration,
     /// Sleep between polls once the link has been quiet for `spin_for`.
     pub idle_sleep: Duration,
+    /// After an actuation that carries a deadline (realtime mode), sleep until this long
+    /// before the next deadline instead of spinning through the period. A process that
+    /// spins flat out is throttled by the kernel under SCHED_FIFO (~50 ms per second)
+    /// and starved by other work without it; `None` always spins.
+    pub wake_guard: Option<Duration>,
 }
 
 impl Default for PollPolicy {
@@ -41,6 +48,7 @@ impl Default for PollPolicy {
         Self {
             spin_for: Duration::from_millis(200),
             idle_sleep: Duration::from_micros(500),
+            wake_guard: Some(Duration::from_micros(40)),
         }
     }
 }
@@ -54,6 +62,8 @@ pub struct ServeStats {
     pub refused: u64,
     /// Answers that could not be sent.
     pub send_failures: u64,
+    /// Sleeps until just before the next deadline (see [`PollPolicy::wake_guard`]).
+    pub paced_sleeps: u64,
 }
 
 /// Runs `handler` on every frame arriving on `link` until `stop` is set. Polls: spins
@@ -67,6 +77,8 @@ pub fn serve(
 ) -> Result<ServeStats, ExchangeError> {
     let mut stats = ServeStats::default();
     let spin_ns = policy.spin_for.as_nanos() as u64;
+    let guard_ns = policy.wake_guard.map(|g| g.as_nanos() as u64);
+    let mut period_ns = 0u64;
     let mut last_frame = clock();
     while !stop.load(Ordering::Relaxed) {
         let now = clock();
@@ -86,6 +98,19 @@ pub fn serve(
                     if link.send(&up).is_err() {
                         stats.send_failures += 1;
                     }
+                }
+                match frame.kind {
+                    DOWNLINK_BEGIN => period_ns = frame.period_ns,
+                    DOWNLINK_ACTUATE if frame.header.t_ref_ns != 0 && period_ns != 0 => {
+                        if let Some(guard) = guard_ns {
+                            let wake = (frame.header.t_ref_ns + period_ns).saturating_sub(guard);
+                            if wake > clock() {
+                                hil_rt::sleep_until(wake);
+                                stats.paced_sleeps += 1;
+                            }
+                        }
+                    }
+                    _ => {}
                 }
             }
             None => {

@@ -21,6 +21,13 @@ struct Args {
     /// Pin to this core (keep it off the daemon's).
     #[arg(long)]
     cpu: Option<usize>,
+    /// Run at this SCHED_FIFO priority (below the daemon's), with memory locked, as a
+    /// DAQ driver would.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// Spin through each period instead of sleeping until just before the next deadline.
+    #[arg(long)]
+    no_pacing: bool,
     /// Print the effective configuration and exit.
     #[arg(long)]
     print_config: bool,
@@ -55,12 +62,23 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
         return Ok(());
     }
     let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
-    if let Some(cpu) = args.cpu {
+    if args.cpu.is_some() || args.priority.is_some() {
         hil_rt::apply_current_thread(&hil_rt::RtRequest {
-            cpu: Some(cpu),
+            cpu: args.cpu,
+            priority: args.priority,
+            lock_memory: args.priority.is_some(),
+            prefault_stack_bytes: if args.priority.is_some() {
+                256 * 1024
+            } else {
+                0
+            },
             ..Default::default()
         })
-        .context("pinning")?;
+        .context("real-time setup")?;
+    }
+    let mut policy = PollPolicy::default();
+    if args.no_pacing {
+        policy.wake_guard = None;
     }
     let ep = Endpoint::new(&config.rig, "hil-plant-sim")?;
     let link = IoLink::open_io(&ep)?;
@@ -69,20 +87,15 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
         config.rig, config.plant
     );
     let mut sim = Simulator::new(config);
-    let stats = serve(
-        &link,
-        &mut sim,
-        stop,
-        PollPolicy::default(),
-        hil_rt::monotonic_ns,
-    )?;
+    let stats = serve(&link, &mut sim, stop, policy, hil_rt::monotonic_ns)?;
     eprintln!(
-        "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults",
+        "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults, {} paced sleeps",
         hil_rt::shutdown::signal_name().unwrap_or("request"),
         stats.frames,
         stats.refused,
         stats.send_failures,
-        sim.faults()
+        sim.faults(),
+        stats.paced_sleeps
     );
     Ok(())
 }

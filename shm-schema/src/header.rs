@@ -18,8 +18,9 @@ pub struct Header {
     pub seq: u64,
     /// CLOCK_MONOTONIC at the moment the sender wrote the frame, ns.
     pub t_sent_ns: u64,
-    /// CLOCK_MONOTONIC time the frame refers to (the cycle's deadline, or the instant an
-    /// input was sampled), ns.
+    /// CLOCK_MONOTONIC time the frame refers to, ns: in downlink frames the cycle's
+    /// deadline (0 in lockstep mode, which has none), in uplink frames the instant the
+    /// inputs were sampled.
     pub t_ref_ns: u64,
 }
 
