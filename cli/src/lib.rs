@@ -353,13 +353,6 @@ fn demo(
         "--cpu".into(),
         other_core.to_string(),
     ];
-    // In realtime the simulator stands in for a DAQ driver and gets real-time priority
-    // too (below the daemon's); it sleeps between deadlines, so it is not throttled. In
-    // lockstep it spins, and would be, so it stays an ordinary process there.
-    if missing.is_empty() && exp.file.mode == hil_daemon::experiment::Mode::Realtime {
-        sim_args.push("--priority".into());
-        sim_args.push((cfg.realtime.priority - 10).max(1).to_string());
-    }
     if let Some(p) = &plant_config {
         sim_args.push("--config".into());
         sim_args.push(p.display().to_string());

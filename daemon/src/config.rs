@@ -50,6 +50,15 @@ pub struct RealtimeSection {
     pub lock_memory: bool,
     /// Stack prefaulted before the first cycle, KiB.
     pub prefault_stack_kib: usize,
+    /// Held in `/dev/cpu_dma_latency` while the daemon runs, µs (0: keep the CPUs out of
+    /// idle states, as cyclictest does); absent: leave it. Measured here at 100 µs
+    /// periods: wake-up p99 158 µs without, 46 µs with (cyclictest 41 µs).
+    #[serde(default = "default_cpu_latency")]
+    pub cpu_dma_latency_us: Option<i32>,
+}
+
+fn default_cpu_latency() -> Option<i32> {
+    Some(0)
 }
 
 impl Default for RealtimeSection {
@@ -59,6 +68,7 @@ impl Default for RealtimeSection {
             cpu: 1,
             lock_memory: true,
             prefault_stack_kib: 256,
+            cpu_dma_latency_us: default_cpu_latency(),
         }
     }
 }
@@ -105,6 +115,15 @@ impl DaemonConfig {
                 "realtime.priority",
                 format!("must be 1..=99, got {}", rt.priority),
             ));
+        }
+        if let Some(us) = rt.cpu_dma_latency_us {
+            if us < 0 {
+                return Err(invalid(
+                    origin,
+                    "realtime.cpu_dma_latency_us",
+                    format!("must be >= 0, got {us}"),
+                ));
+            }
         }
         if cfg.idle.heartbeat_ms == 0 || cfg.idle.heartbeat_ms > 10_000 {
             return Err(invalid(

@@ -144,10 +144,28 @@ fn cycle_thread(
             return Ok(());
         }
     };
+    // Held for the thread's life; a refusal costs latency, not safety, so it is reported
+    // and the daemon goes on.
+    let cpu_latency = match (no_rt, cfg.realtime.cpu_dma_latency_us) {
+        (false, Some(us)) => match hil_rt::setup::hold_cpu_latency(us) {
+            Ok(guard) => Some(guard),
+            Err(e) => {
+                eprintln!(
+                    "hil-daemon: cannot hold /dev/cpu_dma_latency at {us} µs ({e}); wake-up \
+                     latency will be higher"
+                );
+                None
+            }
+        },
+        _ => None,
+    };
     let rt_state = RtState {
         priority: applied.priority,
         cpu: applied.cpu,
         memory_locked: applied.memory_locked,
+        cpu_dma_latency_us: cpu_latency
+            .as_ref()
+            .map(|_| cfg.realtime.cpu_dma_latency_us.unwrap_or(0)),
         no_rt,
     };
     let setup = (|| -> anyhow::Result<_> {

@@ -85,6 +85,8 @@ pub struct RtState {
     pub cpu: Option<usize>,
     /// Whether memory was locked.
     pub memory_locked: bool,
+    /// The `/dev/cpu_dma_latency` bound held during the run, µs.
+    pub cpu_dma_latency_us: Option<i32>,
     /// Set when started with `--no-rt`.
     pub no_rt: bool,
 }

@@ -48,7 +48,11 @@ impl Default for PollPolicy {
         Self {
             spin_for: Duration::from_millis(200),
             idle_sleep: Duration::from_micros(500),
-            wake_guard: Some(Duration::from_micros(40)),
+            // Above the timer wake-up latency tail of a loaded lab PC or VM (p99 ~190 µs
+            // measured here): at 10 kHz it never sleeps and so spins, which measured
+            // best (0.2 % missed samples against 5 % with a 40 µs guard); at 1 kHz it
+            // sleeps ~0.8 ms per period.
+            wake_guard: Some(Duration::from_micros(200)),
         }
     }
 }

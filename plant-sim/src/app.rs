@@ -22,7 +22,8 @@ struct Args {
     #[arg(long)]
     cpu: Option<usize>,
     /// Run at this SCHED_FIFO priority (below the daemon's), with memory locked, as a
-    /// DAQ driver would.
+    /// DAQ driver would. Only for rates where it sleeps between deadlines (periods well
+    /// above the 200 µs wake guard): spinning under SCHED_FIFO is throttled by the kernel.
     #[arg(long)]
     priority: Option<i32>,
     /// Spin through each period instead of sleeping until just before the next deadline.
