@@ -331,6 +331,8 @@ fn demo(
         rig.clone(),
         "--output-dir".into(),
         output_dir.into(),
+        // This client prints the report; the daemon logs just the outcome.
+        "--brief".into(),
     ];
     if !missing.is_empty() {
         eprintln!(

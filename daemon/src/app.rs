@@ -34,6 +34,10 @@ struct Args {
     /// Run this one experiment file and exit (status 2 if it ended in a fault).
     #[arg(long)]
     once: Option<PathBuf>,
+    /// Log only the outcome line of each run, not its full report (for when the
+    /// submitting client prints the report, as `hil demo` does).
+    #[arg(long)]
+    brief: bool,
 }
 
 /// Runs the program with `args` (program name first); returns the exit status.
@@ -105,7 +109,7 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
     );
     let code = match once {
         Some(exp) => run_once(&cycle, exp)?,
-        None => serve(&cfg, &cycle, shutdown)?,
+        None => serve(&cfg, &cycle, shutdown, args.brief)?,
     };
     shutdown.store(true, Ordering::SeqCst);
     let CycleThread { handle, jobs, .. } = cycle;
@@ -117,8 +121,13 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
     Ok(code)
 }
 
-fn report(fin: &Finished) {
-    eprintln!("{}", fin.summary.report());
+fn report(fin: &Finished, brief: bool) {
+    let text = fin.summary.report();
+    if brief {
+        eprintln!("hil-daemon: {}", text.lines().next().unwrap_or(""));
+    } else {
+        eprintln!("{text}");
+    }
     match (&fin.dir, &fin.write_error) {
         (Some(d), _) => eprintln!("results written to {}", d.display()),
         (None, Some(e)) => eprintln!("hil-daemon: {e}"),
@@ -146,7 +155,7 @@ fn run_once(cycle: &CycleThread, exp: Experiment) -> Result<i32> {
         })
         .map_err(|_| anyhow::anyhow!("the cycle thread is gone"))?;
     let fin = cycle.finished.recv().context("the cycle thread is gone")?;
-    report(&fin);
+    report(&fin, false);
     println!("{}", serde_json::to_string(&fin.summary)?);
     Ok(exit_code(&fin))
 }
@@ -161,6 +170,7 @@ fn serve(
     cfg: &DaemonConfig,
     cycle: &CycleThread,
     shutdown: &'static std::sync::atomic::AtomicBool,
+    brief: bool,
 ) -> Result<i32> {
     let ep = Endpoint::new(&cfg.rig, "hil-daemon-control")?;
     let server = ControlServer::open(&ep)?;
@@ -172,7 +182,7 @@ fn serve(
     let mut exit_code = 0;
     loop {
         if let Ok(fin) = cycle.finished.try_recv() {
-            report(&fin);
+            report(&fin, brief);
             let peer_lost = matches!(fin.summary.end, EndReason::PeerLost(_));
             st.running = None;
             st.last = Some(fin);
