@@ -1,0 +1,186 @@
+//! NumPy `.npy` (format 1.0) with the record's structured dtype, written as a stream.
+//!
+//! The header has a fixed size ([`NPY_HEADER_BYTES`]) so the row count in it can be
+//! rewritten in place: the writer does so at every flush, so the file on disk is a valid
+//! array of every row flushed so far even if the process dies without closing it.
+use std::fs::File;
+use std::io::{BufWriter, Read, Write};
+use std::os::unix::fs::FileExt;
+use std::path::Path;
+
+use crate::record::{Record, COLUMNS, RECORD_BYTES};
+use crate::RecorderError;
+
+/// Bytes before the first row: magic, version, header length and the padded dict. A
+/// multiple of 64 as the format asks; MATLAB's `memmapfile` users need it as `Offset`.
+pub const NPY_HEADER_BYTES: usize = 512;
+
+const MAGIC: &[u8; 6] = b"\x93NUMPY";
+
+/// The dtype as NumPy writes it: `[('seq', '<u8'), ...]`.
+pub fn descr() -> String {
+    let fields: Vec<String> = COLUMNS
+        .iter()
+        .map(|c| format!("('{}', '{}')", c.name, c.dtype))
+        .collect();
+    format!("[{}]", fields.join(", "))
+}
+
+fn header(rows: u64) -> [u8; NPY_HEADER_BYTES] {
+    let dict = format!(
+        "{{'descr': {}, 'fortran_order': False, 'shape': ({rows},), }}",
+        descr()
+    );
+    let mut h = [b' '; NPY_HEADER_BYTES];
+    h[..6].copy_from_slice(MAGIC);
+    h[6] = 1;
+    h[7] = 0;
+    h[8..10].copy_from_slice(&((NPY_HEADER_BYTES - 10) as u16).to_le_bytes());
+    assert!(
+        10 + dict.len() < NPY_HEADER_BYTES,
+        "npy dict does not fit the header"
+    );
+    h[10..10 + dict.len()].copy_from_slice(dict.as_bytes());
+    h[NPY_HEADER_BYTES - 1] = b'\n';
+    h
+}
+
+/// Appends records to a `.npy` file.
+pub struct NpyWriter {
+    out: BufWriter<File>,
+    rows: u64,
+    rows_in_header: u64,
+}
+
+impl NpyWriter {
+    /// Creates `path` holding an empty array.
+    pub fn create(path: &Path) -> Result<Self, RecorderError> {
+        let io = |e| RecorderError::io(path, e);
+        let file = File::create(path).map_err(io)?;
+        file.write_all_at(&header(0), 0).map_err(io)?;
+        let mut out = BufWriter::with_capacity(1 << 20, file);
+        // The BufWriter writes after the header; position the file there.
+        use std::io::Seek;
+        out.seek(std::io::SeekFrom::Start(NPY_HEADER_BYTES as u64))
+            .map_err(io)?;
+        Ok(Self {
+            out,
+            rows: 0,
+            rows_in_header: 0,
+        })
+    }
+
+    /// Appends one record (buffered).
+    #[inline]
+    pub fn push(&mut self, r: &Record) -> std::io::Result<()> {
+        self.out.write_all(&r.to_bytes())?;
+        self.rows += 1;
+        Ok(())
+    }
+
+    /// Rows pushed.
+    pub fn rows(&self) -> u64 {
+        self.rows
+    }
+
+    /// Writes the buffered rows out and then the header with their count, in that order,
+    /// so the header never claims rows the file does not hold.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        if self.rows != self.rows_in_header {
+            self.out.get_ref().write_all_at(&header(self.rows), 0)?;
+            self.rows_in_header = self.rows;
+        }
+        Ok(())
+    }
+
+    /// Flushes and syncs to disk.
+    pub fn finish(mut self) -> std::io::Result<u64> {
+        self.flush()?;
+        self.out.get_ref().sync_all()?;
+        Ok(self.rows)
+    }
+}
+
+/// Reads a `.npy` file written by [`NpyWriter`] (checks the dtype; rows beyond the
+/// header's count, e.g. a partial row after a crash, are ignored).
+pub fn read_npy(path: &Path) -> Result<Vec<Record>, RecorderError> {
+    let io = |e| RecorderError::io(path, e);
+    let mut f = File::open(path).map_err(io)?;
+    let mut h = [0u8; NPY_HEADER_BYTES];
+    f.read_exact(&mut h).map_err(io)?;
+    let bad = |why: String| RecorderError::Format {
+        path: path.display().to_string(),
+        why,
+    };
+    if &h[..6] != MAGIC || h[6] != 1 {
+        return Err(bad("not a .npy file of format 1.0".into()));
+    }
+    let len = u16::from_le_bytes([h[8], h[9]]) as usize;
+    if 10 + len != NPY_HEADER_BYTES {
+        return Err(bad(format!(
+            "header length {len}, expected {}",
+            NPY_HEADER_BYTES - 10
+        )));
+    }
+    let dict = std::str::from_utf8(&h[10..]).map_err(|_| bad("header is not text".into()))?;
+    if !dict.contains(&descr()) {
+        return Err(bad("dtype is not the piezo-hil telemetry record".into()));
+    }
+    let rows: u64 = dict
+        .split("'shape': (")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+        .ok_or_else(|| bad("no shape in the header".into()))?;
+    let mut data = Vec::new();
+    f.read_to_end(&mut data).map_err(io)?;
+    let have = (data.len() / RECORD_BYTES) as u64;
+    if have < rows {
+        return Err(bad(format!(
+            "header says {rows} rows, the file holds {have}"
+        )));
+    }
+    Ok(data
+        .chunks_exact(RECORD_BYTES)
+        .take(rows as usize)
+        .map(|c| Record::from_bytes(c.try_into().unwrap()))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_is_fixed_size_and_parses_back() {
+        let dir = std::env::temp_dir().join(format!("npy-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.npy");
+        let mut w = NpyWriter::create(&p).unwrap();
+        for k in 0..1000u64 {
+            w.push(&Record {
+                seq: k,
+                t: k as f64,
+                ..Default::default()
+            })
+            .unwrap();
+            if k == 499 {
+                w.flush().unwrap();
+                // Valid mid-run: a reader sees the 500 rows flushed.
+                assert_eq!(read_npy(&p).unwrap().len(), 500);
+            }
+        }
+        assert_eq!(w.finish().unwrap(), 1000);
+        let back = read_npy(&p).unwrap();
+        assert_eq!(back.len(), 1000);
+        assert_eq!(back[999].seq, 999);
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().len(),
+            (NPY_HEADER_BYTES + 1000 * RECORD_BYTES) as u64
+        );
+        let h = std::fs::read(&p).unwrap();
+        assert_eq!(h[NPY_HEADER_BYTES - 1], b'\n');
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,389 @@
+//! The recording thread: drains the telemetry subscriber into the files, counts every
+//! record lost, and finishes once the run's last record is in.
+//!
+//! It runs beside the cycle thread in the daemon, at normal priority and off the
+//! real-time core. The iceoryx2 subscriber queue between them is the preallocated,
+//! lock-free buffer: the cycle publishes into it without waiting, and a stall here
+//! shows up as lost sequence numbers, never as a late cycle.
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use hil_exchange::Endpoint;
+use serde::{Deserialize, Serialize};
+
+use crate::csv::CsvWriter;
+use crate::npy::NpyWriter;
+use crate::record::{Record, RECORD_BYTES};
+use crate::RecorderError;
+
+/// File names inside the run directory.
+pub const NPY_FILE: &str = "telemetry.npy";
+/// See [`NPY_FILE`].
+pub const CSV_FILE: &str = "telemetry.csv";
+
+/// How often the files are flushed (and the .npy header updated): what a crash can cost.
+const FLUSH_EVERY: Duration = Duration::from_millis(250);
+/// Idle sleep when the queue is empty: at 20 kHz about 20 records arrive meanwhile,
+/// against a queue of [`TELEMETRY_QUEUE`].
+const POLL_SLEEP: Duration = Duration::from_millis(1);
+/// After the run ended, how long to wait for records still in flight.
+const DRAIN_TIMEOUT: Duration = Duration::from_secs(2);
+/// The subscriber queue of `hil_exchange`'s telemetry service (its `TELEMETRY_QUEUE`,
+/// which that crate does not export), records.
+const TELEMETRY_QUEUE: usize = 16 * 1024;
+/// Lockstep pacing lets the cycle run at most this many records ahead of the recorder:
+/// a quarter of the queue, so a smaller queue in a later release still leaves room.
+const PACE_AHEAD: u64 = (TELEMETRY_QUEUE / 4) as u64;
+/// A pacer that sees no progress for this long stops waiting (the recorder is gone).
+const PACE_GIVE_UP: Duration = Duration::from_secs(2);
+/// Lost ranges listed individually in the statistics.
+const MAX_RANGES: usize = 64;
+
+/// What to record.
+#[derive(Clone, Debug)]
+pub struct RecordingOptions {
+    /// Rig whose telemetry to read.
+    pub rig: String,
+    /// Run directory (must exist).
+    pub dir: PathBuf,
+    /// Also write CSV.
+    pub csv: bool,
+    /// Print progress to stderr this often (long runs).
+    pub progress_every: Option<Duration>,
+    /// Keep the thread off this core (the real-time one), if another exists.
+    pub avoid_cpu: Option<usize>,
+    /// Name in progress lines.
+    pub label: String,
+}
+
+/// The outcome of one recording, for the summary and the manifest.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RecordingStats {
+    /// Records the daemon published (one per cycle done).
+    pub records_expected: u64,
+    /// Records that reached the recorder.
+    pub records_received: u64,
+    /// Records in the files.
+    pub records_written: u64,
+    /// Records published but never received (`expected − received`).
+    pub records_lost: u64,
+    /// Lost sequence numbers as inclusive ranges (the first few).
+    pub lost_ranges: Vec<(u64, u64)>,
+    /// Sequence numbers skipped by overruns: never published, so not lost.
+    pub overrun_skips: u64,
+    /// Most records drained in one go: how full the queue got (capacity in `queue`).
+    pub max_backlog: u64,
+    /// Subscriber queue capacity, records.
+    pub queue: u64,
+    /// Whether the cycle waited for the recorder (lockstep).
+    pub paced: bool,
+    /// Files written, relative to the run directory.
+    pub files: Vec<String>,
+    /// Bytes written.
+    pub bytes: u64,
+    /// CPU time of the recording thread, s.
+    pub cpu_s: f64,
+    /// Wall time of the recording thread, s.
+    pub wall_s: f64,
+    /// `cpu_s / wall_s`: the share of one core the recorder used.
+    pub cpu_share: f64,
+    /// Why writing stopped early, if it did (records after that are counted, not stored).
+    pub write_error: Option<String>,
+}
+
+struct Shared {
+    /// One past the highest sequence number received.
+    next_seq: AtomicU64,
+    /// Records the run published; `u64::MAX` while it runs.
+    published: AtomicU64,
+    /// Set once the thread is done (the pacer must not wait for it any more).
+    gone: AtomicBool,
+    /// Set when a pacer had to wait.
+    paced: AtomicBool,
+}
+
+/// A recording in progress.
+pub struct Recording {
+    shared: Arc<Shared>,
+    handle: JoinHandle<Result<RecordingStats, RecorderError>>,
+}
+
+/// Lets a lockstep cycle wait until the recorder has room, so a run that goes as fast as
+/// the CPU allows is still recorded whole. Never used in realtime mode.
+#[derive(Clone)]
+pub struct Pacer {
+    shared: Arc<Shared>,
+}
+
+impl Pacer {
+    /// Waits (yielding the CPU) until record `seq` fits into the subscriber's queue.
+    /// Gives up if the recorder makes no progress for 2 s, so a dead recorder cannot
+    /// hang the loop.
+    #[inline]
+    pub fn wait_for_room(&self, seq: u64) {
+        let s = &self.shared;
+        if seq < s.next_seq.load(Ordering::Acquire) + PACE_AHEAD {
+            return;
+        }
+        s.paced.store(true, Ordering::Relaxed);
+        let mut since = Instant::now();
+        let mut seen = s.next_seq.load(Ordering::Acquire);
+        while seq >= s.next_seq.load(Ordering::Acquire) + PACE_AHEAD {
+            if s.gone.load(Ordering::Acquire) {
+                return;
+            }
+            let now = s.next_seq.load(Ordering::Acquire);
+            if now != seen {
+                seen = now;
+                since = Instant::now();
+            } else if since.elapsed() > PACE_GIVE_UP {
+                return;
+            }
+            std::thread::yield_now();
+        }
+    }
+}
+
+impl Recording {
+    /// Opens the files and the subscriber in a new thread; returns once the subscriber
+    /// exists, so no record of a run started afterwards is missed.
+    pub fn start(opts: RecordingOptions) -> Result<Self, RecorderError> {
+        let shared = Arc::new(Shared {
+            next_seq: AtomicU64::new(0),
+            published: AtomicU64::new(u64::MAX),
+            gone: AtomicBool::new(false),
+            paced: AtomicBool::new(false),
+        });
+        let (ready_tx, ready_rx) = mpsc::channel();
+        let sh = shared.clone();
+        let handle = std::thread::Builder::new()
+            .name("hil-recorder".into())
+            .spawn(move || {
+                let r = record(opts, &sh, ready_tx);
+                sh.gone.store(true, Ordering::Release);
+                r
+            })
+            .map_err(|e| RecorderError::Thread(e.to_string()))?;
+        match ready_rx.recv() {
+            Ok(()) => Ok(Self { shared, handle }),
+            Err(_) => Err(match handle.join() {
+                Ok(Err(e)) => e,
+                _ => RecorderError::Thread("the recorder thread died while starting".into()),
+            }),
+        }
+    }
+
+    /// A pacer for a lockstep cycle.
+    pub fn pacer(&self) -> Pacer {
+        Pacer {
+            shared: self.shared.clone(),
+        }
+    }
+
+    /// The run is over and published `published` records: drains the rest, closes the
+    /// files and returns the statistics.
+    pub fn finish(self, published: u64) -> Result<RecordingStats, RecorderError> {
+        self.shared.published.store(published, Ordering::Release);
+        match self.handle.join() {
+            Ok(r) => r,
+            Err(_) => Err(RecorderError::Thread("the recorder thread panicked".into())),
+        }
+    }
+}
+
+fn avoid_core(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is the empty set; the calls only read/write it.
+    unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        if libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return;
+        }
+        if libc::CPU_COUNT(&set) > 1 && libc::CPU_ISSET(cpu, &set) {
+            libc::CPU_CLR(cpu, &mut set);
+            libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+}
+
+fn thread_cpu_s() -> f64 {
+    // SAFETY: getrusage fills the struct it is given.
+    unsafe {
+        let mut ru: libc::rusage = core::mem::zeroed();
+        if libc::getrusage(libc::RUSAGE_THREAD, &mut ru) != 0 {
+            return f64::NAN;
+        }
+        let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+        tv(ru.ru_utime) + tv(ru.ru_stime)
+    }
+}
+
+struct Files {
+    npy: NpyWriter,
+    csv: Option<CsvWriter>,
+}
+
+impl Files {
+    fn push(&mut self, r: &Record) -> std::io::Result<()> {
+        self.npy.push(r)?;
+        if let Some(c) = &mut self.csv {
+            c.push(r)?;
+        }
+        Ok(())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.npy.flush()?;
+        if let Some(c) = &mut self.csv {
+            c.flush()?;
+        }
+        Ok(())
+    }
+    fn finish(self) -> std::io::Result<()> {
+        self.npy.finish()?;
+        if let Some(c) = self.csv {
+            c.finish()?;
+        }
+        Ok(())
+    }
+}
+
+fn file_bytes(dir: &Path, files: &[String]) -> u64 {
+    files
+        .iter()
+        .filter_map(|f| std::fs::metadata(dir.join(f)).ok())
+        .map(|m| m.len())
+        .sum()
+}
+
+fn record(
+    opts: RecordingOptions,
+    sh: &Shared,
+    ready: mpsc::Sender<()>,
+) -> Result<RecordingStats, RecorderError> {
+    if let Some(c) = opts.avoid_cpu {
+        avoid_core(c);
+    }
+    let began = Instant::now();
+    let cpu0 = thread_cpu_s();
+    let ep = Endpoint::new(&opts.rig, &format!("hil-recorder-{}", std::process::id()))?;
+    let mut sub = hil_exchange::TelemetrySubscriber::open(&ep)?;
+    let mut st = RecordingStats {
+        queue: TELEMETRY_QUEUE as u64,
+        ..Default::default()
+    };
+    st.files.push(NPY_FILE.into());
+    let npy = NpyWriter::create(&opts.dir.join(NPY_FILE))?;
+    let csv = if opts.csv {
+        st.files.push(CSV_FILE.into());
+        Some(CsvWriter::create(&opts.dir.join(CSV_FILE))?)
+    } else {
+        None
+    };
+    let mut files = Some(Files { npy, csv });
+    let _ = ready.send(());
+
+    let mut next_seq = 0u64;
+    let mut last_overruns = 0u64;
+    let mut gap_lost = 0u64;
+    let mut last_flush = Instant::now();
+    let mut last_progress = Instant::now();
+    let mut last_data = Instant::now();
+    let mut ended_at: Option<Instant> = None;
+    loop {
+        let mut batch = 0u64;
+        while let Some(t) = sub.try_recv()? {
+            batch += 1;
+            st.records_received += 1;
+            let seq = t.header.seq;
+            if seq >= next_seq {
+                let gap = seq - next_seq;
+                let skipped = t.overruns.saturating_sub(last_overruns).min(gap);
+                st.overrun_skips += skipped;
+                let lost = gap - skipped;
+                if lost > 0 {
+                    gap_lost += lost;
+                    if st.lost_ranges.len() < MAX_RANGES {
+                        st.lost_ranges.push((seq - lost, seq - 1));
+                    }
+                }
+                next_seq = seq + 1;
+            }
+            last_overruns = t.overruns;
+            if let Some(f) = &mut files {
+                match f.push(&Record::from(&t)) {
+                    Ok(()) => st.records_written += 1,
+                    Err(e) => {
+                        st.write_error = Some(format!("writing under {}: {e}", opts.dir.display()));
+                        files = None;
+                    }
+                }
+            }
+            if batch % 1024 == 0 {
+                sh.next_seq.store(next_seq, Ordering::Release);
+            }
+        }
+        sh.next_seq.store(next_seq, Ordering::Release);
+        st.max_backlog = st.max_backlog.max(batch);
+        let now = Instant::now();
+        if batch > 0 {
+            last_data = now;
+        }
+        if now - last_flush >= FLUSH_EVERY {
+            last_flush = now;
+            if let Some(f) = &mut files {
+                if let Err(e) = f.flush() {
+                    st.write_error = Some(format!("writing under {}: {e}", opts.dir.display()));
+                    files = None;
+                }
+            }
+        }
+        if let Some(every) = opts.progress_every {
+            if now - last_progress >= every {
+                last_progress = now;
+                eprintln!(
+                    "hil-recorder: {}: {} records ({:.0} MB), {} lost",
+                    opts.label,
+                    st.records_received,
+                    st.records_received as f64 * RECORD_BYTES as f64 / 1e6,
+                    gap_lost
+                );
+            }
+        }
+        let published = sh.published.load(Ordering::Acquire);
+        if published != u64::MAX {
+            let end = *ended_at.get_or_insert(now);
+            if st.records_received + gap_lost >= published
+                || (batch == 0 && now - last_data.max(end) >= DRAIN_TIMEOUT)
+            {
+                st.records_expected = published;
+                break;
+            }
+        }
+        if batch == 0 {
+            std::thread::sleep(POLL_SLEEP);
+        }
+    }
+    if let Some(f) = files.take() {
+        if let Err(e) = f.finish() {
+            st.write_error = Some(format!("closing files under {}: {e}", opts.dir.display()));
+        }
+    }
+    st.records_lost = st.records_expected.saturating_sub(st.records_received);
+    let trailing = st.records_lost.saturating_sub(gap_lost);
+    if trailing > 0 && st.lost_ranges.len() < MAX_RANGES {
+        st.lost_ranges.push((next_seq, next_seq + trailing - 1));
+    }
+    st.paced = sh.paced.load(Ordering::Relaxed);
+    st.bytes = file_bytes(&opts.dir, &st.files);
+    st.wall_s = began.elapsed().as_secs_f64();
+    st.cpu_s = thread_cpu_s() - cpu0;
+    st.cpu_share = if st.wall_s > 0.0 {
+        st.cpu_s / st.wall_s
+    } else {
+        0.0
+    };
+    Ok(st)
+}
