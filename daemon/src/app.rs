@@ -108,7 +108,7 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
         cfg.idle.safe_output
     );
     let code = match once {
-        Some(exp) => run_once(&cycle, exp)?,
+        Some(exp) => run_once(&cfg, &cycle, exp)?,
         None => serve(&cfg, &cycle, shutdown, args.brief)?,
     };
     shutdown.store(true, Ordering::SeqCst);
@@ -145,7 +145,18 @@ fn exit_code(fin: &Finished) -> i32 {
     }
 }
 
-fn run_once(cycle: &CycleThread, exp: Experiment) -> Result<i32> {
+/// Running out of disk mid-run would lose the end of the experiment: refuse up front.
+fn check_recording_space(cfg: &DaemonConfig, exp: &Experiment) -> Result<(), String> {
+    if !cfg.recording.enabled {
+        return Ok(());
+    }
+    let root = PathBuf::from(&cfg.output_dir);
+    std::fs::create_dir_all(&root).map_err(|e| format!("creating {}: {e}", root.display()))?;
+    hil_recorder::disk::check_space(&root, exp.cycles, cfg.recording.csv).map_err(|e| e.to_string())
+}
+
+fn run_once(cfg: &DaemonConfig, cycle: &CycleThread, exp: Experiment) -> Result<i32> {
+    check_recording_space(cfg, &exp).map_err(|e| anyhow::anyhow!(e))?;
     let prepared = exp.prepare()?;
     cycle
         .jobs
@@ -192,13 +203,13 @@ fn serve(
                 // Let a waiting client collect the summary first.
                 let until = std::time::Instant::now() + Duration::from_secs(2);
                 while std::time::Instant::now() < until {
-                    server.serve(|req, ans| handle(req, ans, &mut st, cycle))?;
+                    server.serve(|req, ans| handle(req, ans, &mut st, cycle, cfg))?;
                     std::thread::sleep(Duration::from_millis(5));
                 }
                 break;
             }
         }
-        server.serve(|req, ans| handle(req, ans, &mut st, cycle))?;
+        server.serve(|req, ans| handle(req, ans, &mut st, cycle, cfg))?;
         if shutdown.load(Ordering::Relaxed) && st.running.is_none() {
             break;
         }
@@ -212,6 +223,7 @@ fn handle(
     ans: &mut ControlAnswer,
     st: &mut ServiceState,
     cycle: &CycleThread,
+    cfg: &DaemonConfig,
 ) {
     let refuse = |ans: &mut ControlAnswer, msg: &str| {
         ans.code = ANSWER_REFUSED;
@@ -244,6 +256,9 @@ fn handle(
             let Some(exp) = st.loaded.take() else {
                 return refuse(ans, "no experiment loaded");
             };
+            if let Err(e) = check_recording_space(cfg, &exp) {
+                return refuse(ans, &e);
+            }
             let prepared = match exp.prepare() {
                 Ok(p) => p,
                 Err(e) => return refuse(ans, &e.to_string()),

@@ -36,6 +36,43 @@ pub struct DaemonConfig {
     /// Between experiments.
     #[serde(default)]
     pub idle: IdleSection,
+    /// Per-cycle recording of every run.
+    #[serde(default)]
+    pub recording: RecordingSection,
+}
+
+/// `[recording]`: every cycle of every run to `telemetry.npy` (and `.csv`) in the run's
+/// output directory, by a normal-priority thread off the real-time core.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingSection {
+    /// Record at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Also write CSV (about 3 times the size of the .npy file, and most of the
+    /// recorder's CPU).
+    #[serde(default = "yes")]
+    pub csv: bool,
+    /// Progress line on the daemon's stderr every this many seconds (0: none).
+    #[serde(default = "default_progress")]
+    pub progress_s: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_progress() -> f64 {
+    10.0
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            csv: true,
+            progress_s: default_progress(),
+        }
+    }
 }
 
 /// `[realtime]`.
@@ -134,6 +171,14 @@ impl DaemonConfig {
         }
         if !cfg.idle.safe_output.is_finite() {
             return Err(invalid(origin, "idle.safe_output", "must be finite"));
+        }
+        let p = cfg.recording.progress_s;
+        if !(p.is_finite() && p >= 0.0) {
+            return Err(invalid(
+                origin,
+                "recording.progress_s",
+                format!("must be >= 0, got {p}"),
+            ));
         }
         if cfg.output_dir.is_empty() {
             return Err(invalid(origin, "output_dir", "must not be empty"));

@@ -13,9 +13,11 @@ use hil_rt::{RtApplied, RtRequest};
 use shm_schema::*;
 
 use crate::config::DaemonConfig;
-use crate::cycle::{run, Monotonic, RunControl};
+use crate::cycle::{run, Monotonic, Observer, RunControl, RunOutcome};
 use crate::experiment::{Mode, Prepared};
-use crate::summary::{RtState, RunSummary};
+use crate::summary::{create_run_dir, RtState, RunSummary};
+use hil_recorder::MANIFEST_FILE;
+use hil_recorder::{Manifest, Pacer, Recording, RecordingOptions, RecordingStats, StartTime};
 
 /// One experiment handed to the cycle thread.
 pub struct Job {
@@ -54,6 +56,33 @@ pub struct CycleThread {
     pub peer: Arc<PeerWatch>,
     /// The thread.
     pub handle: std::thread::JoinHandle<anyhow::Result<()>>,
+}
+
+/// The cycle's telemetry output: published without waiting in realtime mode; in lockstep
+/// a [`Pacer`] first lets the recorder catch up.
+struct TelemetryOut<'a> {
+    publisher: &'a mut TelemetryPublisher,
+    pacer: Option<Pacer>,
+}
+
+impl Observer for TelemetryOut<'_> {
+    #[inline]
+    fn record(&mut self, rec: &shm_schema::Telemetry) {
+        if let Some(p) = &self.pacer {
+            p.wait_for_room(rec.header.seq);
+        }
+        self.publisher.publish(rec);
+    }
+}
+
+/// Statistics of a recording that never happened: every record counts as lost.
+fn failed_recording(outcome: &RunOutcome, why: String) -> Option<RecordingStats> {
+    Some(RecordingStats {
+        records_expected: outcome.cycles_done,
+        records_lost: outcome.cycles_done,
+        write_error: Some(why),
+        ..Default::default()
+    })
 }
 
 /// The real-time request the configuration asks for (`None` with `--no-rt`).
@@ -229,10 +258,45 @@ fn cycle_thread(
         if lockstep && applied.priority.is_some() {
             set_fifo(None);
         }
+        // Outside the cycle: the run directory and the recorder exist before the first
+        // cycle, so every record has somewhere to go.
+        let root = PathBuf::from(&cfg.output_dir);
+        let started = StartTime::now();
+        let dir = create_run_dir(&root, &prepared.experiment.file.name);
+        let mut rec_error = None;
+        let recording = match (&dir, cfg.recording.enabled) {
+            (Ok(d), true) => match Recording::start(RecordingOptions {
+                rig: cfg.rig.clone(),
+                dir: d.clone(),
+                csv: cfg.recording.csv,
+                progress_every: (cfg.recording.progress_s > 0.0)
+                    .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
+                avoid_cpu: applied.cpu,
+                label: prepared.experiment.file.name.clone(),
+            }) {
+                Ok(r) => Some(r),
+                Err(e) => {
+                    rec_error = Some(format!("the recorder did not start: {e}"));
+                    None
+                }
+            },
+            _ => None,
+        };
+        // Realtime: publish and go on, a slow recorder loses records (counted) and the
+        // loop never waits. Lockstep has no deadline, so it waits for the recorder.
+        let pacer = if lockstep {
+            recording.as_ref().map(Recording::pacer)
+        } else {
+            None
+        };
+        let mut obs = TelemetryOut {
+            publisher: &mut telemetry,
+            pacer,
+        };
         let outcome = run(
             &mut link,
             &mut prepared,
-            &mut telemetry,
+            &mut obs,
             &control,
             shutdown,
             &Monotonic,
@@ -240,14 +304,38 @@ fn cycle_thread(
         if lockstep && applied.priority.is_some() {
             set_fifo(applied.priority);
         }
-        // Outside the cycle from here on: files and reports.
         let mut rt_used = rt_state.clone();
         if lockstep {
             rt_used.priority = None;
         }
         let mut summary =
             RunSummary::new(&prepared.experiment, &outcome, rt_used, telemetry.dropped());
-        let (dir, write_error) = match summary.write(&outcome, &PathBuf::from(&cfg.output_dir)) {
+        let stats = match recording.map(|r| r.finish(outcome.cycles_done)) {
+            Some(Ok(st)) => Some(st),
+            Some(Err(e)) => failed_recording(&outcome, format!("recording failed: {e}")),
+            None => rec_error.and_then(|e| failed_recording(&outcome, e)),
+        };
+        if let Some(st) = &stats {
+            summary.files.extend(st.files.iter().cloned());
+            summary.files.push(MANIFEST_FILE.into());
+        }
+        summary.recording = stats;
+        let written = dir.and_then(|d| {
+            summary.write_in(&outcome, &d)?;
+            let manifest = Manifest::new(
+                started,
+                &cfg.rig,
+                prepared.experiment.file.seed,
+                serde_json::to_value(&prepared.experiment.file).unwrap_or_default(),
+                &prepared.experiment.text,
+                serde_json::to_value(&cfg).unwrap_or_default(),
+                summary.recording.clone().unwrap_or_default(),
+                serde_json::to_value(&summary).unwrap_or_default(),
+            );
+            manifest.write(&d).map_err(std::io::Error::other)?;
+            Ok(d)
+        });
+        let (dir, write_error) = match written {
             Ok(d) => (Some(d), None),
             Err(e) => (
                 None,

@@ -72,8 +72,23 @@ pub struct RunSummary {
     pub realtime: RtState,
     /// Files written beside the summary.
     pub files: Vec<String>,
+    /// The per-cycle recording (`telemetry.npy`/`.csv`): counts, losses, recorder CPU;
+    /// absent when recording is off.
+    #[serde(default)]
+    pub recording: Option<hil_recorder::RecordingStats>,
     /// The experiment file as submitted.
     pub experiment_text: String,
+}
+
+/// Creates a fresh run directory under `root`: `<root>/<experiment>-<unix ms>`.
+pub fn create_run_dir(root: &Path, experiment: &str) -> std::io::Result<PathBuf> {
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis())
+        .unwrap_or(0);
+    let dir = root.join(format!("{experiment}-{stamp}"));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
 }
 
 /// Real-time setup of the cycle thread.
@@ -130,6 +145,7 @@ impl RunSummary {
             timing: outcome.timing.summary(),
             realtime: rt,
             files: Vec::new(),
+            recording: None,
             experiment_text: exp.text.clone(),
         }
     }
@@ -137,17 +153,19 @@ impl RunSummary {
     /// Writes `summary.json` and the histograms into a fresh directory under `root`
     /// (`<root>/<experiment>-<unix seconds>`); returns the directory.
     pub fn write(&mut self, outcome: &RunOutcome, root: &Path) -> std::io::Result<PathBuf> {
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis())
-            .unwrap_or(0);
-        let dir = root.join(format!("{}-{stamp}", self.experiment));
-        std::fs::create_dir_all(&dir)?;
-        self.files = outcome.timing.write_files(&dir)?;
-        self.files.push("summary.json".into());
-        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        std::fs::write(dir.join("summary.json"), json + "\n")?;
+        let dir = create_run_dir(root, &self.experiment)?;
+        self.write_in(outcome, &dir)?;
         Ok(dir)
+    }
+
+    /// Writes `summary.json` and the histograms into `dir`, which exists (the recorder
+    /// has been writing there since the run started); files already listed are kept.
+    pub fn write_in(&mut self, outcome: &RunOutcome, dir: &Path) -> std::io::Result<()> {
+        let mut files = outcome.timing.write_files(dir)?;
+        files.push("summary.json".into());
+        self.files.extend(files);
+        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(dir.join("summary.json"), json + "\n")
     }
 
     /// The report printed at the end of a run.
@@ -167,7 +185,7 @@ impl RunSummary {
              tracking over t >= {ws:.4} s ({n} samples): max |e| = {max:.6}, mean |e| = {mean:.6}, \
              RMS e = {rms:.6}, peak |u| = {pu:.4}\n\
              missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
-             telemetry dropped {td}\n{table}",
+             telemetry dropped {td}\n{rec}{table}",
             name = self.experiment,
             mode = self.mode,
             rate = self.rate_hz,
@@ -185,7 +203,22 @@ impl RunSummary {
             late = self.late_replies,
             refused = self.refused_replies,
             td = self.telemetry_dropped,
+            rec = self.recording.as_ref().map_or(String::new(), recording_line),
             table = self.timing.table(),
         )
     }
+}
+
+fn recording_line(r: &hil_recorder::RecordingStats) -> String {
+    format!(
+        "recorded {} of {} records ({} lost, {:.1} MB, recorder CPU {:.1} % of a core){}\n",
+        r.records_written,
+        r.records_expected,
+        r.records_lost,
+        r.bytes as f64 / 1e6,
+        100.0 * r.cpu_share,
+        r.write_error
+            .as_ref()
+            .map_or(String::new(), |e| format!("; RECORDING FAILED: {e}"))
+    )
 }

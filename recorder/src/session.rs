@@ -54,7 +54,8 @@ pub struct RecordingOptions {
     pub csv: bool,
     /// Print progress to stderr this often (long runs).
     pub progress_every: Option<Duration>,
-    /// Keep the thread off this core (the real-time one), if another exists.
+    /// Keep the thread off this core (the real-time one), if another exists. The thread
+    /// always runs SCHED_OTHER, whatever its creator runs at.
     pub avoid_cpu: Option<usize>,
     /// Name in progress lines.
     pub label: String,
@@ -195,17 +196,21 @@ impl Recording {
     }
 }
 
-fn avoid_core(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is the empty set; the calls only read/write it.
+/// A thread inherits its creator's policy and affinity, and the recorder is started from
+/// the SCHED_FIFO cycle thread pinned to the real-time core: undo both.
+fn leave_rt(avoid_cpu: Option<usize>) {
+    // SAFETY: plain syscalls on the calling thread with structs owned here.
     unsafe {
+        let param = libc::sched_param { sched_priority: 0 };
+        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
+        let n = libc::sysconf(libc::_SC_NPROCESSORS_ONLN).max(1) as usize;
         let mut set: libc::cpu_set_t = core::mem::zeroed();
-        if libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return;
+        for c in 0..n.min(libc::CPU_SETSIZE as usize) {
+            if Some(c) != avoid_cpu || n == 1 {
+                libc::CPU_SET(c, &mut set);
+            }
         }
-        if libc::CPU_COUNT(&set) > 1 && libc::CPU_ISSET(cpu, &set) {
-            libc::CPU_CLR(cpu, &mut set);
-            libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
-        }
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
     }
 }
 
@@ -263,9 +268,7 @@ fn record(
     sh: &Shared,
     ready: mpsc::Sender<()>,
 ) -> Result<RecordingStats, RecorderError> {
-    if let Some(c) = opts.avoid_cpu {
-        avoid_core(c);
-    }
+    leave_rt(opts.avoid_cpu);
     let began = Instant::now();
     let cpu0 = thread_cpu_s();
     let ep = Endpoint::new(&opts.rig, &format!("hil-recorder-{}", std::process::id()))?;
@@ -321,7 +324,7 @@ fn record(
                     }
                 }
             }
-            if batch % 1024 == 0 {
+            if batch.is_multiple_of(1024) {
                 sh.next_seq.store(next_seq, Ordering::Release);
             }
         }
