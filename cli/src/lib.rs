@@ -16,6 +16,8 @@ use hil_daemon::summary::RunSummary;
 use hil_exchange::{ControlClient, Endpoint};
 use shm_schema::*;
 
+mod report;
+
 #[derive(Parser, Debug)]
 #[command(name = "hil", version, about = "piezo-hil client")]
 struct Cli {
@@ -65,6 +67,8 @@ enum Cmd {
     },
     /// Print the built-in default experiment.
     DefaultExperiment,
+    /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
+    Report(report::ReportArgs),
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -143,6 +147,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         }
         Cmd::Stop => simple(rig, CONTROL_STOP),
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
+        Cmd::Report(args) => report::report(args),
         Cmd::DefaultExperiment => {
             print!("{DEFAULT_EXPERIMENT}");
             Ok(0)

@@ -4,12 +4,11 @@
 //! waits; a [`Recording`] (a normal-priority thread on another core) drains the
 //! subscriber's queue into `telemetry.npy` (NumPy, structured dtype) and
 //! `telemetry.csv`, counts every lost record by its sequence number, and at the end the
-//! daemon writes [`Manifest`] beside `summary.json`. [`read_npy`] and [`min_max`] serve
+//! daemon writes [`Manifest`] beside `summary.json`. [`read_npy`] serves
 //! the report.
 #![deny(missing_docs)]
 
 pub mod csv;
-pub mod decimate;
 pub mod disk;
 mod error;
 pub mod manifest;
@@ -17,7 +16,6 @@ pub mod npy;
 pub mod record;
 pub mod session;
 
-pub use decimate::min_max;
 pub use error::RecorderError;
 pub use manifest::{Manifest, StartTime, MANIFEST_FILE};
 pub use npy::{read_npy, NpyWriter, NPY_HEADER_BYTES};

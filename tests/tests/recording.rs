@@ -253,6 +253,45 @@ fn a_lockstep_run_is_recorded_whole_and_matches_its_summary() {
     assert!(m.daemon_config["recording"]["enabled"].as_bool().unwrap());
     assert_eq!(m.binary.header_bytes, NPY_HEADER_BYTES);
     python_check(&dir);
+
+    // The report of this run: every chart as PNG and SVG, the metrics in the table.
+    let out = rig.dir.join("report");
+    let st = Command::new(hil_binary())
+        .arg("report")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    for stem in [
+        "tracking",
+        "error",
+        "control",
+        "hysteresis",
+        "latency-exchange",
+    ] {
+        for ext in ["png", "svg"] {
+            let p = out.join(format!("{stem}.{ext}"));
+            assert!(
+                std::fs::metadata(&p)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{p:?}"
+            );
+        }
+    }
+    // Lockstep has no wake-up latency: no empty chart for it.
+    assert!(!out.join("latency-wake.png").exists());
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let max_e = format!("{:.4}", tr["max_abs_error"].as_f64().unwrap());
+    assert!(
+        md.contains(&max_e),
+        "max |e| {max_e} not in the report:\n{md}"
+    );
+    assert!(md.contains("![Hysteresis loop"));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("<img src=\"tracking.svg\"") && html.contains(&max_e));
 }
 
 fn signal(child: &Child, sig: &str) {

@@ -1,0 +1,431 @@
+//! `hil report RUN_DIR [RUN_DIR ...]`: the plots an engineer would otherwise make by hand
+//! from recorded runs — reference and output, tracking error, control input, the
+//! hysteresis loop (y against u) and the latency histograms — as PNG and SVG, and a
+//! one-page Markdown and HTML report with the metrics table. Several runs are overlaid
+//! (e.g. PI, SMC and H∞ at one frequency, as in the dissertation's Table 5.1).
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use hil_daemon::experiment::Experiment;
+use hil_daemon::summary::RunSummary;
+use hil_plot::{decimate_min_max, Axis, Chart, Series};
+use hil_recorder::{read_npy, Record, NPY_FILE};
+
+/// Arguments of `hil report`.
+#[derive(clap::Args, Debug)]
+pub struct ReportArgs {
+    /// Run directories (each holds summary.json, and telemetry.npy if it was recorded).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Where to write the report: default `<RUN_DIR>/report` for one run, `./report`
+    /// for several.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Start of the time plots, s (default: the run's start).
+    #[arg(long)]
+    pub from: Option<f64>,
+    /// End of the time plots, s (default: the run's end).
+    #[arg(long)]
+    pub to: Option<f64>,
+    /// Points per series in time plots: long runs are reduced to the minimum and
+    /// maximum of each of this many columns, so spikes stay visible.
+    #[arg(long, default_value_t = 1000)]
+    pub columns: usize,
+}
+
+/// One run as the report sees it.
+struct Run {
+    dir: PathBuf,
+    label: String,
+    controller: String,
+    summary: RunSummary,
+    records: Vec<Record>,
+}
+
+fn load(dir: &Path) -> Result<Run> {
+    let sp = dir.join("summary.json");
+    let text = std::fs::read_to_string(&sp)
+        .with_context(|| format!("{}: not a run directory", dir.display()))?;
+    let summary: RunSummary =
+        serde_json::from_str(&text).with_context(|| format!("reading {}", sp.display()))?;
+    let controller = Experiment::parse(&summary.experiment_text, &sp.display().to_string())
+        .ok()
+        .and_then(|e| serde_json::to_value(&e.file.controller).ok())
+        .and_then(|v| v["kind"].as_str().map(str::to_owned))
+        .unwrap_or_else(|| "?".into());
+    let npy = dir.join(NPY_FILE);
+    let records = if npy.exists() {
+        read_npy(&npy)?
+    } else {
+        eprintln!(
+            "hil report: {} has no {NPY_FILE} (recording was off): no time plots for it",
+            dir.display()
+        );
+        Vec::new()
+    };
+    Ok(Run {
+        dir: dir.to_owned(),
+        label: String::new(),
+        controller,
+        summary,
+        records,
+    })
+}
+
+/// Labels that tell runs apart: the controller kind, plus the experiment name when
+/// kinds repeat.
+fn label_runs(runs: &mut [Run]) {
+    let kinds: Vec<String> = runs.iter().map(|r| r.controller.clone()).collect();
+    for (i, r) in runs.iter_mut().enumerate() {
+        let repeated = kinds.iter().filter(|k| **k == kinds[i]).count() > 1;
+        r.label = if kinds.len() == 1 {
+            r.summary.experiment.clone()
+        } else if repeated {
+            format!("{} ({})", r.controller, r.summary.experiment)
+        } else {
+            r.controller.clone()
+        };
+    }
+}
+
+/// Runs `hil report`.
+pub fn report(args: ReportArgs) -> Result<i32> {
+    let mut runs = args
+        .runs
+        .iter()
+        .map(|d| load(d))
+        .collect::<Result<Vec<_>>>()?;
+    label_runs(&mut runs);
+    let out = args.out.clone().unwrap_or_else(|| {
+        if runs.len() == 1 {
+            runs[0].dir.join("report")
+        } else {
+            PathBuf::from("report")
+        }
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let charts = charts(&runs, &args);
+    let mut written = Vec::new();
+    for (stem, chart) in &charts {
+        match chart.write(&out.join(stem)) {
+            Ok(_) => written.push((stem.clone(), chart.title.clone())),
+            Err(e) => eprintln!("hil report: {stem}: {e}"),
+        }
+    }
+    if written.is_empty() {
+        bail!("no chart could be drawn from {} run(s)", runs.len());
+    }
+    let md = markdown(&runs, &written);
+    std::fs::write(out.join("report.md"), md)?;
+    std::fs::write(out.join("report.html"), html(&runs, &written))?;
+    println!(
+        "report of {} run(s): {} charts, {}, {}",
+        runs.len(),
+        written.len(),
+        out.join("report.md").display(),
+        out.join("report.html").display()
+    );
+    Ok(0)
+}
+
+/// The window of the time plots.
+fn in_window(args: &ReportArgs, t: f64) -> bool {
+    args.from.is_none_or(|a| t >= a) && args.to.is_none_or(|b| t <= b)
+}
+
+fn time_series(run: &Run, args: &ReportArgs, f: impl Fn(&Record) -> f64) -> (Vec<f64>, Vec<f64>) {
+    let (t, v): (Vec<f64>, Vec<f64>) = run
+        .records
+        .iter()
+        .filter(|r| in_window(args, r.t))
+        .map(|r| (r.t, f(r)))
+        .unzip();
+    decimate_min_max(&t, &v, args.columns)
+}
+
+fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
+    let recorded: Vec<&Run> = runs.iter().filter(|r| !r.records.is_empty()).collect();
+    let mut out = Vec::new();
+    if !recorded.is_empty() {
+        let time = || Axis::linear("time (s)");
+        let mut c = Chart::new(
+            "Reference and output",
+            time(),
+            Axis::linear("position (µm)"),
+        );
+        let (t, r) = time_series(recorded[0], args, |r| r.r);
+        c = c.with(Series::line("reference r", t, r));
+        for run in &recorded {
+            let (t, y) = time_series(run, args, |r| r.y);
+            c = c.with(Series::line(&format!("y: {}", run.label), t, y));
+        }
+        out.push(("tracking".to_owned(), c));
+        for (stem, title, axis, f) in [
+            (
+                "error",
+                "Tracking error e = r − y",
+                "error (µm)",
+                (|r: &Record| r.e) as fn(&Record) -> f64,
+            ),
+            ("control", "Control input", "u (V)", |r: &Record| r.u),
+        ] {
+            let mut c = Chart::new(title, time(), Axis::linear(axis));
+            for run in &recorded {
+                let (t, v) = time_series(run, args, f);
+                c = c.with(Series::line(&run.label, t, v));
+            }
+            out.push((stem.to_owned(), c));
+        }
+        // The loop over the evaluation window: the steady state, not the transient.
+        let mut c = Chart::new(
+            "Hysteresis loop over the evaluation window",
+            Axis::linear("u (V)"),
+            Axis::linear("y (µm)"),
+        );
+        for run in &recorded {
+            let ws = run.summary.tracking.window_start_s;
+            let (u, y): (Vec<f64>, Vec<f64>) = run
+                .records
+                .iter()
+                .filter(|r| r.t >= ws && in_window(args, r.t) && !r.y.is_nan())
+                .map(|r| (r.u, r.y))
+                .unzip();
+            let (u, y) = thin(&u, &y, 20 * args.columns);
+            c = c.with(Series::line(&run.label, u, y));
+        }
+        out.push(("hysteresis".to_owned(), c));
+    }
+    for (stem, title, f) in [
+        (
+            "latency-wake",
+            "Wake-up latency",
+            (|r: &Record| r.wake_latency) as fn(&Record) -> u32,
+        ),
+        ("latency-exchange", "Exchange round trip", |r: &Record| {
+            r.exchange
+        }),
+        ("latency-compute", "Controller compute", |r: &Record| {
+            r.compute
+        }),
+        (
+            "latency-sample-to-actuation",
+            "Sample-to-actuation",
+            |r: &Record| r.sample_to_actuation,
+        ),
+    ] {
+        let mut series = Vec::new();
+        for run in &recorded {
+            let v: Vec<u32> = run.records.iter().map(f).filter(|&v| v > 0).collect();
+            if v.is_empty() {
+                continue; // not measured in this mode (lockstep has no wake-up latency)
+            }
+            let (x, n) = log_histogram(&v);
+            series.push(Series::steps(&run.label, x, n));
+        }
+        if series.is_empty() {
+            continue;
+        }
+        // From 0.5 so that bins of a single cycle (the worst cases) stand off the axis.
+        let top = series
+            .iter()
+            .flat_map(|s| s.y.iter().copied())
+            .fold(1.0, f64::max);
+        let mut c = Chart::new(
+            &format!("{title} (per cycle, 20 bins per decade)"),
+            Axis::log10(&format!("{} (µs)", title.to_lowercase())),
+            Axis::log10("cycles").range(0.5, top * 2.0),
+        );
+        c.series = series;
+        out.push((stem.to_owned(), c));
+    }
+    out
+}
+
+/// Every n-th point, for the loop plot: y against u is not a function of time, so min/max
+/// columns do not apply; steady-state loops repeat, so thinning loses nothing visible.
+fn thin(x: &[f64], y: &[f64], max: usize) -> (Vec<f64>, Vec<f64>) {
+    let step = x.len().div_ceil(max.max(1)).max(1);
+    (
+        x.iter().step_by(step).copied().collect(),
+        y.iter().step_by(step).copied().collect(),
+    )
+}
+
+/// Counts in log-spaced bins (20 per decade), x at each bin's lower edge in µs; the last
+/// point closes the staircase.
+fn log_histogram(ns: &[u32]) -> (Vec<f64>, Vec<f64>) {
+    const PER_DECADE: f64 = 20.0;
+    let bin = |v: u32| ((v as f64).log10() * PER_DECADE).floor() as i64;
+    let lo = ns.iter().map(|&v| bin(v)).min().unwrap_or(0);
+    let hi = ns.iter().map(|&v| bin(v)).max().unwrap_or(0);
+    let mut counts = vec![0u64; (hi - lo + 1) as usize];
+    for &v in ns {
+        counts[(bin(v) - lo) as usize] += 1;
+    }
+    let edge = |b: i64| 10f64.powf(b as f64 / PER_DECADE) / 1000.0;
+    let mut x: Vec<f64> = (lo..=hi).map(edge).collect();
+    let mut y: Vec<f64> = counts.iter().map(|&c| c as f64).collect();
+    x.push(edge(hi + 1));
+    y.push(*y.last().unwrap_or(&0.0));
+    (x, y)
+}
+
+struct Row {
+    cells: Vec<String>,
+}
+
+const HEADER: [&str; 14] = [
+    "run",
+    "experiment",
+    "mode",
+    "rate (Hz)",
+    "cycles",
+    "end",
+    "max |e| (µm)",
+    "mean |e| (µm)",
+    "RMS e (µm)",
+    "peak |u| (V)",
+    "missed / overruns",
+    "recorded / lost",
+    "wake-up p99.9 (µs)",
+    "exchange p99.9 (µs)",
+];
+
+fn rows(runs: &[Run]) -> Vec<Row> {
+    runs.iter()
+        .map(|r| {
+            let s = &r.summary;
+            let t = &s.tracking;
+            let p999 = |p: &hil_rt::Percentiles| {
+                if p.count == 0 {
+                    "–".to_owned()
+                } else {
+                    format!("{:.2}", p.p999 as f64 / 1e3)
+                }
+            };
+            let end = serde_json::to_value(&s.end)
+                .ok()
+                .and_then(|v| v["reason"].as_str().map(str::to_owned))
+                .unwrap_or_default();
+            let rec = s.recording.as_ref().map_or("off".to_owned(), |x| {
+                format!("{} / {}", x.records_written, x.records_lost)
+            });
+            Row {
+                cells: vec![
+                    r.label.clone(),
+                    s.experiment.clone(),
+                    format!("{:?}", s.mode).to_lowercase(),
+                    format!("{}", s.rate_hz),
+                    format!("{}/{}", s.cycles_done, s.cycles_planned),
+                    end,
+                    format!("{:.4}", t.max_abs_error),
+                    format!("{:.4}", t.mean_abs_error),
+                    format!("{:.4}", t.rms_error),
+                    format!("{:.3}", t.peak_abs_u),
+                    format!("{} / {}", s.missed_samples, s.overruns),
+                    rec,
+                    p999(&s.timing.wake_latency),
+                    p999(&s.timing.exchange),
+                ],
+            }
+        })
+        .collect()
+}
+
+fn markdown(runs: &[Run], charts: &[(String, String)]) -> String {
+    let mut s = String::from("# Experiment report\n\n");
+    let _ = writeln!(
+        s,
+        "Runs: {}. Tracking metrics over each run's evaluation window (t ≥ window start).\n",
+        runs.iter()
+            .map(|r| format!("`{}`", r.dir.display()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    // `|e|` would end a Markdown table cell.
+    let cell = |c: &str| c.replace('|', "\\|");
+    let head: Vec<String> = HEADER.iter().map(|h| cell(h)).collect();
+    let _ = writeln!(s, "| {} |", head.join(" | "));
+    let _ = writeln!(s, "|{}|", vec!["---"; HEADER.len()].join("|"));
+    for r in rows(runs) {
+        let cells: Vec<String> = r.cells.iter().map(|c| cell(c)).collect();
+        let _ = writeln!(s, "| {} |", cells.join(" | "));
+    }
+    s.push('\n');
+    for (stem, title) in charts {
+        let _ = writeln!(s, "![{title}]({stem}.png)\n");
+    }
+    s
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+fn html(runs: &[Run], charts: &[(String, String)]) -> String {
+    let mut s = String::from(
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>Experiment report</title>\n\
+         <style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}\
+         table{border-collapse:collapse;font-size:0.85em}td,th{border:1px solid #bbb;\
+         padding:3px 6px;text-align:right}th{background:#eee}td:first-child{text-align:left}\
+         img{width:100%;max-width:1000px}</style></head><body>\n<h1>Experiment report</h1>\n",
+    );
+    let _ = writeln!(
+        s,
+        "<p>Tracking metrics over each run's evaluation window. Runs: {}</p>",
+        esc(&runs
+            .iter()
+            .map(|r| r.dir.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", "))
+    );
+    s.push_str("<table><tr>");
+    for h in HEADER {
+        let _ = write!(s, "<th>{}</th>", esc(h));
+    }
+    s.push_str("</tr>\n");
+    for r in rows(runs) {
+        s.push_str("<tr>");
+        for c in &r.cells {
+            let _ = write!(s, "<td>{}</td>", esc(c));
+        }
+        s.push_str("</tr>\n");
+    }
+    s.push_str("</table>\n");
+    for (stem, title) in charts {
+        let _ = writeln!(
+            s,
+            "<h2>{t}</h2>\n<a href=\"{stem}.svg\"><img src=\"{stem}.svg\" alt=\"{t}\"></a>",
+            t = esc(title)
+        );
+    }
+    s.push_str("</body></html>\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_histogram_counts_everything_in_20_bins_per_decade() {
+        let v: Vec<u32> = (1..=10_000).collect();
+        let (x, y) = log_histogram(&v);
+        let total: f64 = y[..y.len() - 1].iter().sum();
+        assert_eq!(total, 10_000.0);
+        // 1 ns .. 10 µs: four decades plus the closing edge.
+        assert_eq!(x.len(), 4 * 20 + 2);
+        assert!((x[0] - 0.001).abs() < 1e-12);
+    }
+
+    #[test]
+    fn thinning_keeps_the_limit() {
+        let x: Vec<f64> = (0..100_001).map(f64::from).collect();
+        let (a, b) = thin(&x, &x, 1000);
+        assert!(a.len() <= 1000 && a.len() == b.len());
+        assert_eq!(a[0], 0.0);
+    }
+}
