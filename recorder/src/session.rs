@@ -1,7 +1,9 @@
-//! The recording thread: drains the telemetry subscriber into the files, counts every
-//! record lost, and finishes once the run's last record is in.
+//! The recording threads: one drains the telemetry subscriber and counts every record
+//! lost, one writes the files, and both finish once the run's last record is in. The
+//! split keeps disk stalls away from the queue: the drain thread does no file I/O and
+//! can hold 2 M records (100 s at 20 kHz) for a disk that falls behind.
 //!
-//! It runs beside the cycle thread in the daemon, at normal priority and off the
+//! They run beside the cycle thread in the daemon, at normal priority and off the
 //! real-time core. The iceoryx2 subscriber queue between them is the preallocated,
 //! lock-free buffer: the cycle publishes into it without waiting, and a stall here
 //! shows up as lost sequence numbers, never as a late cycle.
@@ -70,14 +72,20 @@ pub struct RecordingStats {
     pub records_received: u64,
     /// Records in the files.
     pub records_written: u64,
-    /// Records published but never received (`expected − received`).
+    /// Records published but not in the files (`expected − written`): lost in transit
+    /// (see `lost_ranges`) or, see `write_error`, not writable.
     pub records_lost: u64,
-    /// Lost sequence numbers as inclusive ranges (the first few).
+    /// Sequence numbers lost in transit (queue overflow), as inclusive ranges (the first
+    /// few).
     pub lost_ranges: Vec<(u64, u64)>,
     /// Sequence numbers skipped by overruns: never published, so not lost.
     pub overrun_skips: u64,
-    /// Most records drained in one go: how full the queue got (capacity in `queue`).
+    /// Most records drained from the queue in one pass: how far the recorder fell
+    /// behind. The queue holds `queue`; a pass can exceed that because the cycle goes on
+    /// publishing while it runs.
     pub max_backlog: u64,
+    /// Most records held in memory waiting for the disk.
+    pub max_buffered: u64,
     /// Subscriber queue capacity, records.
     pub queue: u64,
     /// Whether the cycle waited for the recorder (lockstep).
@@ -86,13 +94,13 @@ pub struct RecordingStats {
     pub files: Vec<String>,
     /// Bytes written.
     pub bytes: u64,
-    /// CPU time of the recording thread, s.
+    /// CPU time of the recording threads (drain and writer), s.
     pub cpu_s: f64,
     /// Wall time of the recording thread, s.
     pub wall_s: f64,
     /// `cpu_s / wall_s`: the share of one core the recorder used.
     pub cpu_share: f64,
-    /// Why writing stopped early, if it did (records after that are counted, not stored).
+    /// Why records are missing from the files although they arrived, if any are.
     pub write_error: Option<String>,
 }
 
@@ -105,6 +113,8 @@ struct Shared {
     gone: AtomicBool,
     /// Set when a pacer had to wait.
     paced: AtomicBool,
+    /// Set when a pacer exists: the cycle can wait, so the recorder may too.
+    lossless: AtomicBool,
 }
 
 /// A recording in progress.
@@ -158,6 +168,7 @@ impl Recording {
             published: AtomicU64::new(u64::MAX),
             gone: AtomicBool::new(false),
             paced: AtomicBool::new(false),
+            lossless: AtomicBool::new(false),
         });
         let (ready_tx, ready_rx) = mpsc::channel();
         let sh = shared.clone();
@@ -180,6 +191,7 @@ impl Recording {
 
     /// A pacer for a lockstep cycle.
     pub fn pacer(&self) -> Pacer {
+        self.shared.lossless.store(true, Ordering::Release);
         Pacer {
             shared: self.shared.clone(),
         }
@@ -263,6 +275,78 @@ fn file_bytes(dir: &Path, files: &[String]) -> u64 {
         .sum()
 }
 
+/// What the writer thread reports at the end.
+struct WriterOut {
+    written: u64,
+    error: Option<String>,
+    cpu_s: f64,
+}
+
+/// The file side: takes chunks from the drain thread, writes and flushes them. Disk
+/// stalls (page-cache writeback, dirty throttling) block only this thread, so the drain
+/// thread keeps emptying the iceoryx2 queue meanwhile.
+fn writer(
+    files: Files,
+    rx: mpsc::Receiver<Vec<Record>>,
+    pool: mpsc::Sender<Vec<Record>>,
+    consumed: &AtomicU64,
+    dir: &Path,
+) -> WriterOut {
+    let cpu0 = thread_cpu_s();
+    let mut files = Some(files);
+    let mut out = WriterOut {
+        written: 0,
+        error: None,
+        cpu_s: 0.0,
+    };
+    let mut last_flush = Instant::now();
+    let fail = |what: &str, e: std::io::Error| Some(format!("{what} under {}: {e}", dir.display()));
+    loop {
+        match rx.recv_timeout(FLUSH_EVERY) {
+            Ok(mut chunk) => {
+                if let Some(f) = &mut files {
+                    for r in &chunk {
+                        if let Err(e) = f.push(r) {
+                            out.error = fail("writing", e);
+                            files = None;
+                            break;
+                        }
+                        out.written += 1;
+                    }
+                }
+                consumed.fetch_add(chunk.len() as u64, Ordering::Release);
+                chunk.clear();
+                let _ = pool.send(chunk);
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if last_flush.elapsed() >= FLUSH_EVERY {
+            last_flush = Instant::now();
+            if let Some(f) = &mut files {
+                if let Err(e) = f.flush() {
+                    out.error = fail("writing", e);
+                    files = None;
+                }
+            }
+        }
+    }
+    if let Some(f) = files.take() {
+        if let Err(e) = f.finish() {
+            out.error = fail("closing files", e);
+        }
+    }
+    out.cpu_s = thread_cpu_s() - cpu0;
+    out
+}
+
+/// Records per chunk handed from the drain thread to the writer.
+const CHUNK: usize = 4096;
+/// Records the drain thread may hold for a stalled disk: 100 s at 20 kHz, 144 MB.
+const MAX_BUFFERED: u64 = 2_000_000;
+/// A partial chunk goes to the writer after this long, so files keep up with the run.
+const HAND_OVER_EVERY: Duration = Duration::from_millis(100);
+
 fn record(
     opts: RecordingOptions,
     sh: &Shared,
@@ -285,16 +369,39 @@ fn record(
     } else {
         None
     };
-    let mut files = Some(Files { npy, csv });
+    let files = Files { npy, csv };
+    let (tx, rx) = mpsc::channel::<Vec<Record>>();
+    let (pool_tx, pool_rx) = mpsc::channel::<Vec<Record>>();
+    // Records the writer has taken off the channel (written, or dropped after an error).
+    let consumed = Arc::new(AtomicU64::new(0));
+    let w2 = consumed.clone();
+    let dir = opts.dir.clone();
+    let writer = std::thread::Builder::new()
+        .name("hil-rec-writer".into())
+        .spawn(move || writer(files, rx, pool_tx, &w2, &dir))
+        .map_err(|e| RecorderError::Thread(e.to_string()))?;
     let _ = ready.send(());
 
+    let mut buf: Vec<Record> = Vec::with_capacity(CHUNK);
+    let mut handed = 0u64;
+    let mut dropped_full = 0u64;
     let mut next_seq = 0u64;
     let mut last_overruns = 0u64;
     let mut gap_lost = 0u64;
-    let mut last_flush = Instant::now();
+    let mut last_hand_over = Instant::now();
     let mut last_progress = Instant::now();
     let mut last_data = Instant::now();
     let mut ended_at: Option<Instant> = None;
+    let hand_over = |buf: &mut Vec<Record>, handed: &mut u64| {
+        if buf.is_empty() {
+            return;
+        }
+        let next = pool_rx
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(CHUNK));
+        *handed += buf.len() as u64;
+        let _ = tx.send(std::mem::replace(buf, next));
+    };
     loop {
         let mut batch = 0u64;
         while let Some(t) = sub.try_recv()? {
@@ -315,13 +422,24 @@ fn record(
                 next_seq = seq + 1;
             }
             last_overruns = t.overruns;
-            if let Some(f) = &mut files {
-                match f.push(&Record::from(&t)) {
-                    Ok(()) => st.records_written += 1,
-                    Err(e) => {
-                        st.write_error = Some(format!("writing under {}: {e}", opts.dir.display()));
-                        files = None;
-                    }
+            let mut buffered = handed + buf.len() as u64 - consumed.load(Ordering::Acquire);
+            st.max_buffered = st.max_buffered.max(buffered);
+            // Lockstep: the cycle waits for us, so we may wait for the disk.
+            while buffered >= MAX_BUFFERED
+                && sh.lossless.load(Ordering::Acquire)
+                && !writer.is_finished()
+            {
+                hand_over(&mut buf, &mut handed);
+                std::thread::sleep(POLL_SLEEP);
+                buffered = handed + buf.len() as u64 - consumed.load(Ordering::Acquire);
+            }
+            if buffered >= MAX_BUFFERED {
+                dropped_full += 1;
+            } else {
+                buf.push(Record::from(&t));
+                if buf.len() == CHUNK {
+                    hand_over(&mut buf, &mut handed);
+                    last_hand_over = Instant::now();
                 }
             }
             if batch.is_multiple_of(1024) {
@@ -334,14 +452,9 @@ fn record(
         if batch > 0 {
             last_data = now;
         }
-        if now - last_flush >= FLUSH_EVERY {
-            last_flush = now;
-            if let Some(f) = &mut files {
-                if let Err(e) = f.flush() {
-                    st.write_error = Some(format!("writing under {}: {e}", opts.dir.display()));
-                    files = None;
-                }
-            }
+        if now - last_hand_over >= HAND_OVER_EVERY {
+            last_hand_over = now;
+            hand_over(&mut buf, &mut handed);
         }
         if let Some(every) = opts.progress_every {
             if now - last_progress >= every {
@@ -351,7 +464,7 @@ fn record(
                     opts.label,
                     st.records_received,
                     st.records_received as f64 * RECORD_BYTES as f64 / 1e6,
-                    gap_lost
+                    gap_lost + dropped_full
                 );
             }
         }
@@ -369,20 +482,31 @@ fn record(
             std::thread::sleep(POLL_SLEEP);
         }
     }
-    if let Some(f) = files.take() {
-        if let Err(e) = f.finish() {
-            st.write_error = Some(format!("closing files under {}: {e}", opts.dir.display()));
-        }
+    hand_over(&mut buf, &mut handed);
+    drop(tx);
+    let w = writer
+        .join()
+        .map_err(|_| RecorderError::Thread("the writer thread panicked".into()))?;
+    st.records_written = w.written;
+    st.write_error = w.error;
+    if dropped_full > 0 {
+        let msg =
+            format!("{dropped_full} records dropped: the disk fell {MAX_BUFFERED} records behind");
+        st.write_error = Some(match st.write_error.take() {
+            Some(e) => format!("{e}; {msg}"),
+            None => msg,
+        });
     }
-    st.records_lost = st.records_expected.saturating_sub(st.records_received);
-    let trailing = st.records_lost.saturating_sub(gap_lost);
+    let transport_lost = st.records_expected.saturating_sub(st.records_received);
+    let trailing = transport_lost.saturating_sub(gap_lost);
     if trailing > 0 && st.lost_ranges.len() < MAX_RANGES {
         st.lost_ranges.push((next_seq, next_seq + trailing - 1));
     }
+    st.records_lost = st.records_expected.saturating_sub(st.records_written);
     st.paced = sh.paced.load(Ordering::Relaxed);
     st.bytes = file_bytes(&opts.dir, &st.files);
     st.wall_s = began.elapsed().as_secs_f64();
-    st.cpu_s = thread_cpu_s() - cpu0;
+    st.cpu_s = thread_cpu_s() - cpu0 + w.cpu_s;
     st.cpu_share = if st.wall_s > 0.0 {
         st.cpu_s / st.wall_s
     } else {
