@@ -292,6 +292,11 @@ fn writer(
     consumed: &AtomicU64,
     dir: &Path,
 ) -> WriterOut {
+    // SAFETY: plain syscalls on the calling thread.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 0);
+    }
     let cpu0 = thread_cpu_s();
     let mut files = Some(files);
     let mut out = WriterOut {
@@ -340,6 +345,8 @@ fn writer(
     out
 }
 
+/// Nice value of the drain thread (the writer thread starts at 0).
+const DRAIN_NICE: libc::c_int = -10;
 /// Records per chunk handed from the drain thread to the writer.
 const CHUNK: usize = 4096;
 /// Records the drain thread may hold for a stalled disk: 100 s at 20 kHz, 144 MB.
@@ -353,6 +360,14 @@ fn record(
     ready: mpsc::Sender<()>,
 ) -> Result<RecordingStats, RecorderError> {
     leave_rt(opts.avoid_cpu);
+    // The drain thread's work is tiny (a copy per record) but must not wait behind
+    // compilers and the like for a time slice: a higher weight among normal threads.
+    // Linux's nice is per thread; without CAP_SYS_NICE this fails and nice stays 0.
+    // SAFETY: plain syscalls on the calling thread.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, DRAIN_NICE);
+    }
     let began = Instant::now();
     let cpu0 = thread_cpu_s();
     let ep = Endpoint::new(&opts.rig, &format!("hil-recorder-{}", std::process::id()))?;
