@@ -133,19 +133,22 @@ pub fn read_npy(path: &Path) -> Result<Vec<Record>, RecorderError> {
         .and_then(|s| s.split(',').next())
         .and_then(|s| s.trim().parse().ok())
         .ok_or_else(|| bad("no shape in the header".into()))?;
-    let mut data = Vec::new();
-    f.read_to_end(&mut data).map_err(io)?;
-    let have = (data.len() / RECORD_BYTES) as u64;
+    let len = f.metadata().map_err(io)?.len();
+    let have = len.saturating_sub(NPY_HEADER_BYTES as u64) / RECORD_BYTES as u64;
     if have < rows {
         return Err(bad(format!(
             "header says {rows} rows, the file holds {have}"
         )));
     }
-    Ok(data
-        .chunks_exact(RECORD_BYTES)
-        .take(rows as usize)
-        .map(|c| Record::from_bytes(c.try_into().unwrap()))
-        .collect())
+    // Row by row through a buffer: a 10-minute run is 0.8 GB, read it once, not twice.
+    let mut r = std::io::BufReader::with_capacity(1 << 20, f);
+    let mut out = Vec::with_capacity(rows as usize);
+    let mut b = [0u8; RECORD_BYTES];
+    for _ in 0..rows {
+        r.read_exact(&mut b).map_err(io)?;
+        out.push(Record::from_bytes(&b));
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

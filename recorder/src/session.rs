@@ -529,3 +529,58 @@ fn record(
     };
     Ok(st)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hil_exchange::TelemetryPublisher;
+    use shm_schema::{Header, Telemetry};
+
+    #[test]
+    fn lost_records_and_overrun_skips_are_told_apart() {
+        let rig = format!("rec-unit-{}", std::process::id());
+        let dir = std::env::temp_dir().join(&rig);
+        std::fs::create_dir_all(&dir).unwrap();
+        let rec = Recording::start(RecordingOptions {
+            rig: rig.clone(),
+            dir: dir.clone(),
+            csv: true,
+            progress_every: None,
+            avoid_cpu: None,
+            label: "unit".into(),
+        })
+        .unwrap();
+        let ep = Endpoint::new(&rig, "unit-publisher").unwrap();
+        let mut publisher = TelemetryPublisher::open(&ep).unwrap();
+        let mut overruns = 0;
+        let mut executed = 0;
+        for seq in 0..1000u64 {
+            if (500..505).contains(&seq) {
+                overruns += 1; // skipped by an overrun: never ran, never published
+                continue;
+            }
+            executed += 1;
+            if (100..110).contains(&seq) {
+                continue; // ran, but its record is lost on the way
+            }
+            let mut t = Telemetry::new(Header::new(seq, 0, 0));
+            t.overruns = overruns;
+            t.y = seq as f64;
+            publisher.publish(&t);
+        }
+        let st = rec.finish(executed).unwrap();
+        assert_eq!(st.records_expected, 995);
+        assert_eq!(st.records_received, 985);
+        assert_eq!(st.records_written, 985);
+        assert_eq!(st.records_lost, 10);
+        assert_eq!(st.lost_ranges, vec![(100, 109)]);
+        assert_eq!(st.overrun_skips, 5);
+        assert!(st.write_error.is_none());
+        let back = crate::read_npy(&dir.join(NPY_FILE)).unwrap();
+        assert_eq!(back.len(), 985);
+        assert_eq!(back[100].seq, 110);
+        let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
+        assert_eq!(csv.lines().count(), 986);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
