@@ -87,6 +87,14 @@ fn label_runs(runs: &mut [Run]) {
             r.controller.clone()
         };
     }
+    // Same controller and experiment twice (e.g. recording on and off): the directory.
+    let labels: Vec<String> = runs.iter().map(|r| r.label.clone()).collect();
+    for (i, r) in runs.iter_mut().enumerate() {
+        if labels.iter().filter(|l| **l == labels[i]).count() > 1 {
+            let name = r.dir.file_name().map(|n| n.to_string_lossy().into_owned());
+            r.label = format!("{} [{}]", r.controller, name.unwrap_or_default());
+        }
+    }
 }
 
 /// Runs `hil report`.
