@@ -76,14 +76,22 @@ impl Rig {
             .unwrap()
     }
 
-    /// The one run directory under `runs/`, once it exists.
-    fn run_dir(&self, within: Duration) -> PathBuf {
+    /// The one run directory under `runs/`, once it exists; fails with the daemon's
+    /// output if it exits first.
+    fn run_dir(&self, daemon: &mut Child, within: Duration) -> PathBuf {
         let until = Instant::now() + within;
         loop {
             if let Ok(mut it) = std::fs::read_dir(self.dir.join("runs")) {
                 if let Some(Ok(e)) = it.next() {
                     return e.path();
                 }
+            }
+            if let Ok(Some(status)) = daemon.try_wait() {
+                let mut err = String::new();
+                if let Some(mut e) = daemon.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut e, &mut err);
+                }
+                panic!("the daemon exited ({status}) before any run directory appeared:\n{err}");
             }
             assert!(Instant::now() < until, "no run directory appeared");
             std::thread::sleep(Duration::from_millis(20));
@@ -216,7 +224,12 @@ fn a_lockstep_run_is_recorded_whole_and_matches_its_summary() {
     let s = summary_of(rig.daemon(&lockstep("rec-lockstep", 1.0)));
     assert_eq!(s["end"]["reason"], "completed", "{s}");
     assert_recording_lossless(&s);
-    let dir = rig.run_dir(Duration::ZERO);
+    let dir = std::fs::read_dir(rig.dir.join("runs"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
     let recs = read_npy(&dir.join(NPY_FILE)).unwrap();
     assert_complete(&recs, s["cycles_done"].as_u64().unwrap());
 
@@ -324,9 +337,12 @@ fn wait_for_rows(npy: &Path, at_least: u64) -> u64 {
 #[test]
 fn ctrl_c_keeps_everything_recorded_so_far_flushed_and_readable() {
     let rig = Rig::new("rec-sigint");
-    // Far longer than the test waits: the signal ends it.
-    let daemon = rig.daemon(&lockstep("rec-sigint", 600.0));
-    let npy = rig.run_dir(Duration::from_secs(20)).join(NPY_FILE);
+    // 2 M cycles, longer than the test waits: the signal ends it. (Not longer still: the
+    // daemon refuses runs whose recording would not fit on the disk.)
+    let mut daemon = rig.daemon(&lockstep("rec-sigint", 10.0));
+    let npy = rig
+        .run_dir(&mut daemon, Duration::from_secs(20))
+        .join(NPY_FILE);
     // Past the evaluation window's start (0.2 s = 40 000 cycles), so there are metrics
     // to compare.
     wait_for_rows(&npy, 60_000);
@@ -335,7 +351,7 @@ fn ctrl_c_keeps_everything_recorded_so_far_flushed_and_readable() {
     assert_eq!(s["end"]["reason"], "signal", "{s}");
     assert_recording_lossless(&s);
     let cycles = s["cycles_done"].as_u64().unwrap();
-    assert!(cycles < 120_000_000, "the run was cut short");
+    assert!(cycles < 2_000_000, "the run was cut short");
     assert!(s["tracking"]["samples"].as_u64().unwrap() > 0);
     let dir = npy.parent().unwrap();
     assert_eq!(header_rows(&npy), Some(cycles));
@@ -356,8 +372,10 @@ fn ctrl_c_keeps_everything_recorded_so_far_flushed_and_readable() {
 #[test]
 fn after_sigkill_the_npy_file_is_still_a_valid_array() {
     let rig = Rig::new("rec-sigkill");
-    let mut daemon = rig.daemon(&lockstep("rec-sigkill", 600.0));
-    let npy = rig.run_dir(Duration::from_secs(20)).join(NPY_FILE);
+    let mut daemon = rig.daemon(&lockstep("rec-sigkill", 10.0));
+    let npy = rig
+        .run_dir(&mut daemon, Duration::from_secs(20))
+        .join(NPY_FILE);
     wait_for_rows(&npy, 20_000);
     std::thread::sleep(Duration::from_millis(300));
     signal(&daemon, "-KILL");
