@@ -13,6 +13,7 @@
 //!   and its preset [`h_infinity`], the chapter 5 H∞ controller.
 //! - [`bouc_wen`]: Chen et al.'s bimorph plant with Bouc–Wen hysteresis (SI units).
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
+//! - [`hwang`]: Hwang, Jan & Chen's P-246.70 model, forward control and IVSC, Table I.
 //! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
 //!   results (Edardar Table 3.1) as functions.
 #![deny(missing_docs)]
@@ -20,6 +21,7 @@
 pub mod bouc_wen;
 pub mod error;
 pub mod h_infinity;
+pub mod hwang;
 pub mod hysteresis;
 pub mod linear;
 pub mod metrics;
