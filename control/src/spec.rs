@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::bouc_wen::{Bimorph, BimorphParams};
 use crate::error::ParamError;
+pub use crate::hwang::spec::{HwangForwardSpec, IvscSpec, P246Spec};
 use crate::hysteresis::{nano_op65 as op65, PiInverse, PiOperator, ThresholdConvention};
 use crate::pi_ff::{Integrator, PiFf, PiFfParams};
 use crate::pid::{Pid, PidParams};
@@ -35,6 +36,12 @@ pub enum ControllerSpec {
     HInfinity(HInfinitySpec),
     /// The Åström–Wittenmark PID of Hwang, Jan & Chen (52), with the corrected `s0`.
     Pid(PidSpec),
+    // --- Hwang, Jan & Chen (module `hwang`) ---
+    /// Hwang et al.'s forward control (13)–(15) on their identified model.
+    HwangForward(HwangForwardSpec),
+    /// Hwang et al.'s intelligent VSC: forward control plus the DVSC (41)–(51).
+    Ivsc(IvscSpec),
+    // --- end Hwang ---
 }
 
 fn pid_default() -> PidParams {
@@ -405,6 +412,10 @@ impl ControllerSpec {
 
     fn build_inner(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
         match self {
+            // --- Hwang ---
+            Self::HwangForward(s) => s.build(ts),
+            Self::Ivsc(s) => s.build(ts),
+            // --- end Hwang ---
             Self::PiFf(s) => {
                 let params = PiFfParams::new(s.kp, s.ki, s.g, s.integrator)?;
                 let inverse = match &s.inverse {
@@ -469,6 +480,11 @@ pub enum PlantSpec {
     LinearTf(LinearTfSpec),
     /// Chen et al.'s piezoelectric bimorph with Bouc–Wen hysteresis, input V, output m.
     Bimorph(BimorphSpec),
+    // --- Hwang ---
+    /// Hwang et al.'s identified P-246.70 model, input and output µm, `T_c = 0.8 ms` only.
+    #[serde(rename = "p246")]
+    P246(P246Spec),
+    // --- end Hwang ---
 }
 
 fn chen() -> BimorphParams {
@@ -605,6 +621,7 @@ impl PlantSpec {
             Self::NanoOp65(_) => "nano-op65",
             Self::LinearTf(_) => "linear-tf",
             Self::Bimorph(_) => "bimorph",
+            Self::P246(_) => "p246",
         }
     }
 
@@ -614,11 +631,13 @@ impl PlantSpec {
             Self::NanoOp65(s) => s.seed = seed,
             Self::LinearTf(s) => s.seed = seed,
             Self::Bimorph(s) => s.seed = seed,
+            Self::P246(s) => s.seed = seed,
         }
     }
 
     fn build_inner(&self, ts: f64) -> Result<Box<dyn Plant>, ParamError> {
         match self {
+            Self::P246(s) => s.build(ts),
             Self::NanoOp65(s) => {
                 let opts = NanoOp65Options {
                     weight_perturbation: s.weight_perturbation,

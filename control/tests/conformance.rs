@@ -25,15 +25,20 @@ fn controller_variant(s: &ControllerSpec) -> usize {
         ControllerSpec::Linear(_) => 1,
         ControllerSpec::HInfinity(_) => 2,
         ControllerSpec::Pid(_) => 3,
+        // Hwang's controllers exist only at T_c = 0.8 ms: covered by HWANG_CONTROLLERS.
+        ControllerSpec::HwangForward(_) | ControllerSpec::Ivsc(_) => HWANG,
     }
 }
 const CONTROLLER_VARIANTS: usize = 4;
+/// Marks variants tested in the Hwang block below, at their own sample period.
+const HWANG: usize = usize::MAX;
 
 fn plant_variant(s: &PlantSpec) -> usize {
     match s {
         PlantSpec::NanoOp65(_) => 0,
         PlantSpec::LinearTf(_) => 1,
         PlantSpec::Bimorph(_) => 2,
+        PlantSpec::P246(_) => HWANG,
     }
 }
 const PLANT_VARIANTS: usize = 3;
@@ -238,3 +243,201 @@ fn h_infinity_feedforward_change_in_the_loop_is_bumpless() {
     );
     assert!(typical < 0.1, "{typical}");
 }
+
+// --- Hwang, Jan & Chen: controllers and plant identified at T_c = 0.8 ms only ---
+
+use hil_control::hwang::dvsc::DvscParams;
+use hil_control::hwang::forward::ForwardParams;
+use hil_control::hwang::ivsc::Ivsc;
+use hil_control::hwang::model::{ModelParams, TC};
+use hil_control::hwang::plant::{p246, P246Options};
+
+const HWANG_CONTROLLERS: &[&str] = &[
+    "kind = \"hwang-forward\"",
+    "kind = \"hwang-forward\"\nn_rho = 100\noutput_min = -60.0\noutput_max = 60.0\nslew_limit = 1e5",
+    "kind = \"ivsc\"",
+    "kind = \"ivsc\"\nsurface = [-0.3, 0.1, 0.02]\nbeta = 0.1\nk_max = 0.01\nlambda = 0.5\nn_rho = 5\noutput_min = -60.0\noutput_max = 60.0",
+];
+
+const HWANG_PLANTS: &[&str] = &[
+    "kind = \"p246\"",
+    "kind = \"p246\"\ngain = 1.1\noffset = 2.0\nnoise_std = 0.005\nadc_bits = 14\nadc_range = [-57.344, 57.344]\nseed = 5",
+];
+
+fn hwang_controller_specs() -> Vec<ControllerSpec> {
+    let specs: Vec<ControllerSpec> = HWANG_CONTROLLERS
+        .iter()
+        .map(|s| toml::from_str(s).expect(s))
+        .collect();
+    assert!(specs
+        .iter()
+        .any(|s| matches!(s, ControllerSpec::HwangForward(_))));
+    assert!(specs.iter().any(|s| matches!(s, ControllerSpec::Ivsc(_))));
+    assert!(specs.iter().all(|s| controller_variant(s) == HWANG));
+    specs
+}
+
+fn hwang_plants() -> Vec<Box<dyn Plant>> {
+    HWANG_PLANTS
+        .iter()
+        .map(|s| {
+            let spec: PlantSpec = toml::from_str(s).expect(s);
+            assert_eq!(plant_variant(&spec), HWANG);
+            spec.build(TC).expect(s)
+        })
+        .collect()
+}
+
+#[test]
+fn hwang_controllers_reset_reproduces_the_trace() {
+    // 6 µm: inside the range of the printed model's falling branch; 36 µm: outside it.
+    for amplitude in [6.0, 36.0] {
+        let r = Reference::sine(amplitude, 25.0, 0.0, 0.0).unwrap();
+        for (spec, text) in hwang_controller_specs().iter().zip(HWANG_CONTROLLERS) {
+            let mut c = spec.build(TC).expect(text);
+            let mut p = hwang_plants().remove(1);
+            let a = run_trace(p.as_mut(), c.as_mut(), &r, TC, 2_000).unwrap();
+            p.reset();
+            c.reset();
+            let b = run_trace(p.as_mut(), c.as_mut(), &r, TC, 2_000).unwrap();
+            assert_eq!(a, b, "{text}");
+            assert!(
+                a.iter().all(|s| s.u.is_finite() && s.y.is_finite()),
+                "{text}"
+            );
+        }
+    }
+}
+
+#[test]
+fn hwang_controllers_give_finite_outputs_on_finite_inputs() {
+    for (spec, text) in hwang_controller_specs().iter().zip(HWANG_CONTROLLERS) {
+        let mut c = spec.build(TC).expect(text);
+        let mut rng = Rng::new(5);
+        for k in 0..20_000 {
+            let u = c.step(&CycleInput {
+                t: k as f64 * TC,
+                r: 1e3 * rng.gaussian(),
+                r_dot: 1e3 * rng.gaussian(),
+                r_ddot: 1e3 * rng.gaussian(),
+                y: 1e3 * rng.gaussian(),
+            });
+            assert!(u.is_finite(), "{text}: step {k} gave {u}");
+            c.applied(u.clamp(-100.0, 100.0));
+        }
+    }
+}
+
+#[test]
+fn hwang_controllers_and_plant_step_without_allocating() {
+    assert!(is_installed());
+    let mut ctrls: Vec<Box<dyn Controller>> = hwang_controller_specs()
+        .iter()
+        .map(|s| s.build(TC).unwrap())
+        .collect();
+    let mut plants: Vec<Box<dyn Plant>> = (0..ctrls.len())
+        .flat_map(|_| hwang_plants().into_iter().take(1))
+        .collect();
+    let r = Reference::sine(36.0, 25.0, 0.0, 0.0).unwrap();
+    let steps = 20_000;
+    let (sink, counts) = count_in_this_thread(|| {
+        let mut sink = 0.0;
+        for k in 0..steps {
+            let t = k as f64 * TC;
+            let rs = r.eval(t);
+            for (c, p) in ctrls.iter_mut().zip(plants.iter_mut()) {
+                let y = p.measure();
+                let u = c.step(&CycleInput {
+                    t,
+                    r: rs.r,
+                    r_dot: rs.r_dot,
+                    r_ddot: rs.r_ddot,
+                    y,
+                });
+                c.applied(u);
+                p.step(u);
+                sink += p.true_output() + u;
+            }
+        }
+        sink
+    });
+    assert!(sink.is_finite());
+    assert!(counts.is_zero(), "{counts:?} in {steps} cycles");
+}
+
+#[test]
+fn hwang_plant_reset_reproduces_and_stays_finite() {
+    for (mut p, text) in hwang_plants().into_iter().zip(HWANG_PLANTS) {
+        let mut rng = Rng::new(8);
+        let inputs: Vec<f64> = (0..5_000).map(|_| 50.0 * rng.gaussian()).collect();
+        let run = |p: &mut Box<dyn Plant>| -> Vec<(f64, f64)> {
+            inputs
+                .iter()
+                .map(|&u| {
+                    let y = p.measure();
+                    p.step(u);
+                    (y, p.true_output())
+                })
+                .collect()
+        };
+        let a = run(&mut p);
+        p.reset();
+        let b = run(&mut p);
+        assert_eq!(a, b, "{text}");
+        assert!(
+            a.iter().all(|(y, t)| y.is_finite() && t.is_finite()),
+            "{text}"
+        );
+    }
+}
+
+#[test]
+fn ivsc_retune_in_the_loop_is_bumpless() {
+    // 4 µm: well inside the falling branch's range (at 6 µm the printed model already
+    // throws the loop off at the peaks). Switch β, k_max, λ and n_ρ on the rising flank.
+    let mut plant = p246(&P246Options::default(), TC).unwrap();
+    let mut c = Ivsc::new(
+        ModelParams::appendix_b(),
+        ForwardParams::new(20).unwrap(),
+        DvscParams::section_v(),
+        TC,
+    )
+    .unwrap();
+    let r = Reference::sine(4.0, 10.0, 0.0, 0.0).unwrap();
+    let step = |plant: &mut dyn Plant, c: &mut Ivsc, k: usize| {
+        let rs = r.eval(k as f64 * TC);
+        let y = plant.measure();
+        let u = c.step(&CycleInput {
+            t: k as f64 * TC,
+            r: rs.r,
+            r_dot: rs.r_dot,
+            r_ddot: rs.r_ddot,
+            y,
+        });
+        plant.step(u);
+        u
+    };
+    let switch = 1250 + 10; // 1 s (an upward zero crossing) plus 8 ms
+    let us: Vec<f64> = (0..switch).map(|k| step(&mut plant, &mut c, k)).collect();
+    let typical = us[us.len() - 20..]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    c.retune(
+        ForwardParams::new(60).unwrap(),
+        DvscParams::new(&[-0.4, 0.04], 0.05, 0.002, 0.2).unwrap(),
+    );
+    let after = step(&mut plant, &mut c, switch);
+    let jump = (after - us[switch - 1]).abs();
+    assert!(
+        jump < 1.5 * typical + 1e-9,
+        "jump {jump}, typical {typical}"
+    );
+    // A rebuilt controller (state lost) would restart from u = 0.
+    assert!(
+        us[switch - 1].abs() > 5.0 * typical,
+        "{} {typical}",
+        us[switch - 1]
+    );
+}
+// --- end Hwang ---

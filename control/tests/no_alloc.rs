@@ -88,3 +88,56 @@ fn steps_and_eval_do_not_allocate() {
     assert!(sink.is_finite());
     assert!(counts.is_zero(), "{counts:?} in {STEPS} cycles");
 }
+
+// --- Hwang, Jan & Chen: identified at T_c = 0.8 ms only, so stepped at that period ---
+#[test]
+fn hwang_steps_do_not_allocate() {
+    use hil_control::hwang::model::TC;
+    let mut ctrls: Vec<Box<dyn Controller>> = [
+        "kind = \"hwang-forward\"",
+        "kind = \"ivsc\"",
+        "kind = \"ivsc\"\noutput_min = -60.0\noutput_max = 60.0\nslew_limit = 1e5",
+    ]
+    .iter()
+    .map(|s| {
+        toml::from_str::<ControllerSpec>(s)
+            .unwrap()
+            .build(TC)
+            .unwrap()
+    })
+    .collect();
+    let mut plants: Vec<Box<dyn Plant>> = [
+        "kind = \"p246\"",
+        "kind = \"p246\"\nnoise_std = 0.005\nadc_bits = 14\nadc_range = [-57.344, 57.344]\nseed = 2",
+        "kind = \"p246\"\ngain = 0.9\noffset = 1.0",
+    ]
+    .iter()
+    .map(|s| toml::from_str::<PlantSpec>(s).unwrap().build(TC).unwrap())
+    .collect();
+    let refs: Vec<_> = references().iter().map(|s| s.build().unwrap()).collect();
+    assert!(is_installed());
+    let (sink, counts) = count_in_this_thread(|| {
+        let mut sink = 0.0;
+        for k in 0..STEPS {
+            let t = k as f64 * TC;
+            for (i, (c, p)) in ctrls.iter_mut().zip(plants.iter_mut()).enumerate() {
+                let rs = refs[i % refs.len()].eval(t);
+                let y = p.measure();
+                let u = c.step(&CycleInput {
+                    t,
+                    r: rs.r,
+                    r_dot: rs.r_dot,
+                    r_ddot: rs.r_ddot,
+                    y,
+                });
+                c.applied(u);
+                p.step(u);
+                sink += p.true_output();
+            }
+        }
+        sink
+    });
+    assert!(sink.is_finite());
+    assert!(counts.is_zero(), "{counts:?} in {STEPS} cycles");
+}
+// --- end Hwang ---

@@ -14,11 +14,13 @@
 //! print is ambiguous or inconsistent the reading taken is stated at the item and
 //! collected in docs/hwang.md.
 
+pub mod analysis;
 pub mod dvsc;
 pub mod forward;
 pub mod ivsc;
 pub mod model;
 pub mod plant;
+pub mod spec;
 pub mod table;
 
 pub use table::{table_1, TableIRow};
