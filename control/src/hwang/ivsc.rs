@@ -108,3 +108,80 @@ impl Controller for Ivsc {
         self.last = DvscStep::default();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hwang::forward::HwangForward;
+    use crate::hwang::plant::{p246, P246Options};
+    use crate::Plant;
+
+    fn steady_error(c: &mut dyn Controller) -> f64 {
+        let mut p = p246(
+            &P246Options {
+                offset: -0.5,
+                ..Default::default()
+            },
+            TC,
+        )
+        .unwrap();
+        let mut e = 0.0;
+        for k in 0..3000 {
+            let y = p.measure();
+            let u = c.step(&CycleInput {
+                t: k as f64 * TC,
+                r: 2.0,
+                y,
+                ..Default::default()
+            });
+            p.step(u);
+            e = 2.0 - y;
+        }
+        e
+    }
+
+    #[test]
+    fn dvsc_does_not_remove_a_constant_offset_and_enlarges_it() {
+        // Pinned behaviour: u_eq (42) rebuilds the state from measured errors, so a
+        // constant e_f gives s(k+1) ≈ β s(k) + A(q⁻¹) e_f(k+1): no integral action,
+        // and the error settles above the forward control's.
+        let m = ModelParams::appendix_b();
+        let f = ForwardParams::new(20).unwrap();
+        let fwd = steady_error(&mut HwangForward::new(m, f, TC).unwrap());
+        let ivsc = steady_error(&mut Ivsc::new(m, f, DvscParams::section_v(), TC).unwrap());
+        assert!(fwd > 0.5 && fwd < 0.8, "{fwd}");
+        assert!(ivsc > 1.5 * fwd && ivsc < 2.0, "{ivsc} vs {fwd}");
+    }
+
+    #[test]
+    fn tracks_a_small_sine_on_the_nominal_model() {
+        let m = ModelParams::appendix_b();
+        let mut c = Ivsc::new(
+            m,
+            ForwardParams::new(20).unwrap(),
+            DvscParams::section_v(),
+            TC,
+        )
+        .unwrap();
+        let mut p = p246(&P246Options::default(), TC).unwrap();
+        let r = crate::reference::Reference::sine(4.0, 15.0, 0.0, 0.0).unwrap();
+        let mut worst: f64 = 0.0;
+        for k in 0..2000 {
+            let rs = r.eval(k as f64 * TC);
+            let y = p.measure();
+            let u = c.step(&CycleInput {
+                t: k as f64 * TC,
+                r: rs.r,
+                r_dot: rs.r_dot,
+                r_ddot: rs.r_ddot,
+                y,
+            });
+            p.step(u);
+            if k > 1000 {
+                worst = worst.max((rs.r - y).abs());
+            }
+        }
+        assert!(worst < 1.0, "{worst}");
+        assert_eq!(c.clipped(), 0);
+    }
+}

@@ -75,6 +75,8 @@ pub struct CaseResult {
     pub peak_abs_y: f64,
     /// Whether `|y|` exceeded [`DIVERGED`].
     pub diverged: bool,
+    /// Samples at which the forward control clipped `σ` into a branch's range.
+    pub clipped: u64,
 }
 
 /// `u = r`.
@@ -97,19 +99,30 @@ impl Controller for OpenLoop {
 /// (at least 0.6 s) to settle, then max |e| over the next two periods.
 pub fn run_case(case: Case, amplitude: f64, frequency: f64) -> Result<CaseResult, ParamError> {
     let model = ModelParams::appendix_b();
-    let mut plant = p246(&P246Options::default(), TC)?;
-    let mut ctrl: Box<dyn Controller> = match case {
-        Case::OpenLoop => Box::new(OpenLoop),
-        Case::Pid => Box::new(Pid::new(PidParams::hwang_52e(), TC, None)?),
-        Case::Forward(n) => Box::new(HwangForward::new(model, ForwardParams::new(n)?, TC)?),
-        Case::Ivsc(n) => Box::new(Ivsc::new(
-            model,
-            ForwardParams::new(n)?,
-            DvscParams::section_v(),
-            TC,
-        )?),
-    };
     let r = Reference::sine(amplitude, frequency, 0.0, 0.0)?;
+    match case {
+        Case::OpenLoop => run_loop(&mut OpenLoop, &r, |_| 0),
+        Case::Pid => run_loop(&mut Pid::new(PidParams::hwang_52e(), TC, None)?, &r, |_| 0),
+        Case::Forward(n) => run_loop(
+            &mut HwangForward::new(model, ForwardParams::new(n)?, TC)?,
+            &r,
+            HwangForward::clipped,
+        ),
+        Case::Ivsc(n) => run_loop(
+            &mut Ivsc::new(model, ForwardParams::new(n)?, DvscParams::section_v(), TC)?,
+            &r,
+            Ivsc::clipped,
+        ),
+    }
+}
+
+fn run_loop<C: Controller>(
+    ctrl: &mut C,
+    r: &Reference,
+    clipped: impl Fn(&C) -> u64,
+) -> Result<CaseResult, ParamError> {
+    let mut plant = p246(&P246Options::default(), TC)?;
+    let frequency = r.frequency();
     let settle = f64::max(0.6, 3.0 / frequency);
     let start = (settle / TC).round() as usize;
     let n = start + (2.0 / frequency / TC).round() as usize;
@@ -119,12 +132,13 @@ pub fn run_case(case: Case, amplitude: f64, frequency: f64) -> Result<CaseResult
         let t = k as f64 * TC;
         let rs = r.eval(t);
         let y = plant.measure();
-        if !(y.abs() <= DIVERGED) {
+        if y.is_nan() || y.abs() > DIVERGED {
             return Ok(CaseResult {
                 max_abs_error: f64::INFINITY,
                 peak_abs_u: f64::INFINITY,
                 peak_abs_y: y.abs(),
                 diverged: true,
+                clipped: clipped(ctrl),
             });
         }
         let u = ctrl.step(&CycleInput {
@@ -146,18 +160,25 @@ pub fn run_case(case: Case, amplitude: f64, frequency: f64) -> Result<CaseResult
         peak_abs_u: m.peak_abs_u,
         peak_abs_y: peak_y,
         diverged: false,
+        clipped: clipped(ctrl),
     })
 }
 
-fn note(r: &CaseResult) -> String {
+fn note(case: Case, r: &CaseResult) -> String {
     if r.diverged {
-        format!("diverged: |y| passed {DIVERGED} µm")
-    } else {
-        format!(
-            "peak |y| {:.2} µm of 36, peak |u| {:.1} µm",
-            r.peak_abs_y, r.peak_abs_u
-        )
+        return format!("diverged: |y| passed {DIVERGED} µm");
     }
+    let why = match case {
+        Case::OpenLoop => "falling branch holds y in (-9.5, 9.1) µm (1/|c1n|)".to_owned(),
+        Case::Pid => {
+            "limit cycle: PID (52e) destabilises the linear part (spectral radius 1.14)".to_owned()
+        }
+        Case::Forward(_) | Case::Ivsc(_) => format!(
+            "sigma outside the falling inverse's domain (-9.5, 9.1) on {} samples",
+            r.clipped
+        ),
+    };
+    format!("{why}; peak |y| {:.1} µm", r.peak_abs_y)
 }
 
 /// Table I's rows open loop, PID, forward ¹ and proposed ¹ rerun on the printed model;
@@ -178,7 +199,7 @@ pub fn table_1() -> Result<Vec<TableIRow>, ParamError> {
                 frequency_hz: *f,
                 paper_um: *p,
                 ours_um: Some(r.max_abs_error),
-                note: note(&r),
+                note: note(run, &r),
             });
         }
     }
@@ -197,4 +218,135 @@ pub fn table_1() -> Result<Vec<TableIRow>, ParamError> {
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hwang::model::Branch;
+
+    #[test]
+    fn open_loop_falling_half_is_held_near_nine_micrometres() {
+        // Verifies the claim: on the falling half-period the printed model's
+        // output stays inside (−9.54, 9.06) µm, the range of N̄n times the linear gain,
+        // so a 36 µm sine leaves errors near 30 µm (Table I prints 4.9–6.1).
+        let mut p = p246(&P246Options::default(), TC).unwrap();
+        let r = Reference::sine(AMPLITUDE, 5.0, 0.0, 0.0).unwrap();
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for k in 0..1000 {
+            let u = r.eval(k as f64 * TC).r;
+            let falling = p.next_branch() == Branch::Falling;
+            p.step(u);
+            if k > 500 && falling {
+                // Skip the samples still ringing from the switch.
+                let y = p.true_output();
+                if k % 250 > 75 && k % 250 < 185 {
+                    lo = lo.min(y);
+                    hi = hi.max(y);
+                }
+            }
+        }
+        assert!(lo > -9.6 && hi < 9.1, "{lo} {hi}");
+        for (f, paper) in FREQUENCIES.iter().zip(OPEN_LOOP) {
+            let e = run_case(Case::OpenLoop, AMPLITUDE, *f)
+                .unwrap()
+                .max_abs_error;
+            assert!(e > 25.0 && e > 4.0 * paper, "{f} Hz: {e}");
+        }
+        // Inside that range the model behaves: 5 µm gives errors of 0.6–1.1 µm.
+        for f in FREQUENCIES {
+            let e = run_case(Case::OpenLoop, 5.0, f).unwrap().max_abs_error;
+            assert!(e > 0.5 && e < 1.2, "{f} Hz: {e}");
+        }
+    }
+
+    #[test]
+    fn pid_52e_drives_the_printed_model_into_a_large_limit_cycle() {
+        // The linearised loop is unstable (analysis::pid_spectral_radius ≈ 1.14 per
+        // sample); the saturating branches bound it, at |y| well beyond the reference.
+        for amplitude in [AMPLITUDE, 5.0] {
+            for f in [5.0, 25.0] {
+                let r = run_case(Case::Pid, amplitude, f).unwrap();
+                assert!(!r.diverged, "{amplitude} µm {f} Hz");
+                assert!(
+                    r.peak_abs_y > 50.0,
+                    "{amplitude} µm {f} Hz: {}",
+                    r.peak_abs_y
+                );
+                assert!(
+                    r.max_abs_error > 40.0,
+                    "{amplitude} µm {f} Hz: {}",
+                    r.max_abs_error
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn forward_and_ivsc_fail_at_36_and_work_at_4_micrometres() {
+        for f in [5.0, 15.0, 40.0] {
+            for case in [Case::Forward(N_RHO), Case::Ivsc(N_RHO)] {
+                let big = run_case(case, AMPLITUDE, f).unwrap();
+                assert!(big.max_abs_error > 30.0, "{case:?} {f} Hz: {big:?}");
+                let small = run_case(case, 4.0, f).unwrap();
+                assert!(small.max_abs_error < 1.0, "{case:?} {f} Hz: {small:?}");
+            }
+            // At small amplitude the forward control beats the open loop.
+            let open = run_case(Case::OpenLoop, 4.0, f).unwrap().max_abs_error;
+            let fwd = run_case(Case::Forward(N_RHO), 4.0, f)
+                .unwrap()
+                .max_abs_error;
+            assert!(fwd < open, "{f} Hz: {fwd} vs {open}");
+        }
+        // No n_ρ rescues 36 µm.
+        for n in [1, 5, 100, 400] {
+            let e = run_case(Case::Forward(n), AMPLITUDE, 15.0)
+                .unwrap()
+                .max_abs_error;
+            assert!(e > 30.0, "n_rho {n}: {e}");
+        }
+    }
+
+    #[test]
+    fn forward_control_chatters_between_branches_on_a_constant_reference() {
+        // Once Δu changes sign every sample, (14) restarts at k_f = k each time and u
+        // alternates between the two branch inverses: a period-2 oscillation.
+        let model = ModelParams::appendix_b();
+        let mut c = HwangForward::new(model, ForwardParams::new(N_RHO).unwrap(), TC).unwrap();
+        let mut p = p246(&P246Options::default(), TC).unwrap();
+        let input = |y| CycleInput {
+            r: 2.0,
+            y,
+            ..Default::default()
+        };
+        let us: Vec<f64> = (0..1000)
+            .map(|_| {
+                let u = c.step(&input(p.measure()));
+                p.step(u);
+                u
+            })
+            .collect();
+        let d: Vec<f64> = us[990..].windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(d.windows(2).all(|w| w[0] * w[1] < 0.0), "{d:?}");
+        let sigma = 2.0; // σ = r on a constant reference (B(1)/A(1) inverted)
+        let gap = model.neuron(Branch::Rising).inverse_exact(sigma)
+            - model.neuron(Branch::Falling).inverse_exact(sigma);
+        assert!(
+            d.iter().all(|x| (x.abs() - gap.abs()).abs() < 0.02),
+            "{d:?} {gap}"
+        );
+    }
+
+    #[test]
+    fn table_has_every_printed_cell() {
+        let rows = table_1().unwrap();
+        assert_eq!(rows.len(), 6 * 7);
+        assert_eq!(rows.iter().filter(|r| r.ours_um.is_some()).count(), 28);
+        let pid25 = rows
+            .iter()
+            .find(|r| r.case == "PID Control" && r.frequency_hz == 25.0)
+            .unwrap();
+        assert_eq!(pid25.paper_um, 2.09);
+        assert!(pid25.ours_um.unwrap() > 40.0);
+    }
 }
