@@ -625,6 +625,15 @@ impl PlantSpec {
         }
     }
 
+    /// The only sample period the plant exists at, for models identified in discrete
+    /// time (`p246`: 0.8 ms); `None` for continuous models, which take any period.
+    pub fn native_sample_period(&self) -> Option<f64> {
+        match self {
+            Self::P246(_) => Some(crate::hwang::model::TC),
+            _ => None,
+        }
+    }
+
     /// Sets the noise seed, whatever the kind.
     pub fn set_seed(&mut self, seed: u64) {
         match self {

@@ -104,9 +104,10 @@ impl SimConfig {
                 io.safe_output
             )));
         }
-        // Build once at a typical rate so a bad plant is reported at start, not at the
-        // first experiment.
-        cfg.plant.build(1e-4).map_err(|e| invalid(e.to_string()))?;
+        // Build once at a typical rate (or the only one a discrete-time model has) so a
+        // bad plant is reported at start, not at the first experiment.
+        let ts = cfg.plant.native_sample_period().unwrap_or(1e-4);
+        cfg.plant.build(ts).map_err(|e| invalid(e.to_string()))?;
         Ok(cfg)
     }
 }
