@@ -106,22 +106,19 @@ impl BranchInverse {
             self.weight = 1.0;
         }
         self.last = branch;
-        let (up, cp) = m
-            .neuron(Branch::Rising)
-            .inverse_clipped(sigma, DOMAIN_MARGIN);
-        let (un, cn) = m
-            .neuron(Branch::Falling)
-            .inverse_clipped(sigma, DOMAIN_MARGIN);
-        let rho = (up - un) * self.weight;
-        let u = match branch {
-            Branch::Rising => {
-                self.clipped += u64::from(cp);
-                up - rho
-            }
-            Branch::Falling => {
-                self.clipped += u64::from(cn);
-                un + rho
-            }
+        let (active, clipped) = m.neuron(branch).inverse_clipped(sigma, DOMAIN_MARGIN);
+        self.clipped += u64::from(clipped);
+        let u = if self.weight > 0.0 {
+            // ρ_f of (14) needs the other branch's inverse too, only while blending.
+            let other = match branch {
+                Branch::Rising => Branch::Falling,
+                Branch::Falling => Branch::Rising,
+            };
+            let (inactive, _) = m.neuron(other).inverse_clipped(sigma, DOMAIN_MARGIN);
+            // Rising: N̄p⁻¹ − ρ_f; falling: N̄n⁻¹ + ρ_f; ρ_f = (N̄p⁻¹ − N̄n⁻¹)·weight.
+            active + (inactive - active) * self.weight
+        } else {
+            active
         };
         self.weight = (self.weight - 1.0 / f64::from(p.n_rho)).max(0.0);
         self.u = [u, self.u[0]];
