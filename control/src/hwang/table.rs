@@ -10,6 +10,7 @@ use crate::error::ParamError;
 use crate::metrics::MetricsAccumulator;
 use crate::pid::{Pid, PidParams};
 use crate::reference::Reference;
+use crate::sim::Sample;
 use crate::{Controller, CycleInput, Plant};
 
 /// The frequencies of Table I, Hz.
@@ -98,20 +99,44 @@ impl Controller for OpenLoop {
 /// Runs `case` on the Appendix B plant for `r = amplitude · sin(2π f t)`: three periods
 /// (at least 0.6 s) to settle, then max |e| over the next two periods.
 pub fn run_case(case: Case, amplitude: f64, frequency: f64) -> Result<CaseResult, ParamError> {
+    dispatch(case, amplitude, frequency, |_| {})
+}
+
+/// The same run as [`run_case`], every sample recorded (for plots and CSV); the trace
+/// ends early if the loop diverged.
+pub fn trace_case(case: Case, amplitude: f64, frequency: f64) -> Result<Vec<Sample>, ParamError> {
+    let mut trace = Vec::new();
+    dispatch(case, amplitude, frequency, |s| trace.push(*s))?;
+    Ok(trace)
+}
+
+fn dispatch(
+    case: Case,
+    amplitude: f64,
+    frequency: f64,
+    on_sample: impl FnMut(&Sample),
+) -> Result<CaseResult, ParamError> {
     let model = ModelParams::appendix_b();
     let r = Reference::sine(amplitude, frequency, 0.0, 0.0)?;
     match case {
-        Case::OpenLoop => run_loop(&mut OpenLoop, &r, |_| 0),
-        Case::Pid => run_loop(&mut Pid::new(PidParams::hwang_52e(), TC, None)?, &r, |_| 0),
+        Case::OpenLoop => run_loop(&mut OpenLoop, &r, |_| 0, on_sample),
+        Case::Pid => run_loop(
+            &mut Pid::new(PidParams::hwang_52e(), TC, None)?,
+            &r,
+            |_| 0,
+            on_sample,
+        ),
         Case::Forward(n) => run_loop(
             &mut HwangForward::new(model, ForwardParams::new(n)?, TC)?,
             &r,
             HwangForward::clipped,
+            on_sample,
         ),
         Case::Ivsc(n) => run_loop(
             &mut Ivsc::new(model, ForwardParams::new(n)?, DvscParams::section_v(), TC)?,
             &r,
             Ivsc::clipped,
+            on_sample,
         ),
     }
 }
@@ -120,6 +145,7 @@ fn run_loop<C: Controller>(
     ctrl: &mut C,
     r: &Reference,
     clipped: impl Fn(&C) -> u64,
+    mut on_sample: impl FnMut(&Sample),
 ) -> Result<CaseResult, ParamError> {
     let mut plant = p246(&P246Options::default(), TC)?;
     let frequency = r.frequency();
@@ -152,6 +178,14 @@ fn run_loop<C: Controller>(
             acc.push(rs.r - y, u);
             peak_y = peak_y.max(y.abs());
         }
+        on_sample(&Sample {
+            k,
+            t,
+            r: rs.r,
+            y,
+            y_true: plant.true_output(),
+            u,
+        });
         plant.step(u);
     }
     let m = acc.finish();
@@ -335,6 +369,19 @@ mod tests {
             d.iter().all(|x| (x.abs() - gap.abs()).abs() < 0.02),
             "{d:?} {gap}"
         );
+    }
+
+    #[test]
+    fn trace_matches_the_summary() {
+        let trace = trace_case(Case::Forward(N_RHO), 4.0, 15.0).unwrap();
+        let r = run_case(Case::Forward(N_RHO), 4.0, 15.0).unwrap();
+        let start = (0.6 / TC).round() as usize;
+        let max = trace[start..]
+            .iter()
+            .map(|s| s.error().abs())
+            .fold(0.0, f64::max);
+        assert_eq!(trace.len(), start + (2.0 / 15.0 / TC).round() as usize);
+        assert!((max - r.max_abs_error).abs() < 1e-12, "{max} {r:?}");
     }
 
     #[test]
