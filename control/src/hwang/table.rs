@@ -372,6 +372,29 @@ mod tests {
     }
 
     #[test]
+    fn forward_control_inverts_the_model_away_from_turning_points() {
+        // model ∘ forward control is the identity except where the branch changes
+        // (k_f) and the one-step prediction of r(k+1) (≈ 3e-4 µm at 4 µm, 15 Hz).
+        let trace = trace_case(Case::Forward(1), 4.0, 15.0).unwrap();
+        let turns: Vec<usize> = (2..trace.len())
+            .filter(|&k| {
+                let d1 = trace[k - 1].u - trace[k - 2].u;
+                let d0 = trace[k].u - trace[k - 1].u;
+                (d0 >= 0.0) != (d1 >= 0.0)
+            })
+            .collect();
+        assert!(turns.len() >= 10, "{}", turns.len());
+        let mut checked = 0;
+        for s in &trace[100..] {
+            if turns.iter().all(|&t| s.k < t || s.k > t + 20) {
+                assert!(s.error().abs() < 5e-4, "k {}: {}", s.k, s.error());
+                checked += 1;
+            }
+        }
+        assert!(checked > trace.len() / 3, "{checked}");
+    }
+
+    #[test]
     fn trace_matches_the_summary() {
         let trace = trace_case(Case::Forward(N_RHO), 4.0, 15.0).unwrap();
         let r = run_case(Case::Forward(N_RHO), 4.0, 15.0).unwrap();
