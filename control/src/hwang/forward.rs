@@ -270,6 +270,48 @@ mod tests {
     }
 
     #[test]
+    fn n_rho_retune_mid_blend_is_bumpless() {
+        use crate::Controller;
+        let m = ModelParams::appendix_b();
+        let make = || HwangForward::new(m, ForwardParams::new(40).unwrap(), TC).unwrap();
+        let (mut a, mut b) = (make(), make());
+        let input = |k: usize| {
+            let w = std::f64::consts::TAU * 10.0;
+            let t = k as f64 * TC;
+            crate::CycleInput {
+                t,
+                r: -5.0 + 3.0 * (w * t).sin(),
+                r_dot: 3.0 * w * (w * t).cos(),
+                r_ddot: -3.0 * w * w * (w * t).sin(),
+                y: 0.0,
+            }
+        };
+        // The peak at t = 25 ms (k ≈ 31); switch 10 samples into the blend.
+        let mut last = 0.0;
+        for k in 0..41 {
+            last = a.step(&input(k));
+            b.step(&input(k));
+        }
+        b.retune(ForwardParams::new(5).unwrap());
+        let (ua, ub) = (a.step(&input(41)), b.step(&input(41)));
+        // Same weight this sample (only the rate changed), so the same output...
+        assert!((ua - ub).abs() < 1e-12, "{ua} {ub}");
+        assert!((ua - last).abs() < 0.2, "{ua} {last}");
+        // ...and the faster blend has finished 5 samples later while the slow one has not.
+        let (mut xa, mut xb) = (0.0, 0.0);
+        for k in 42..48 {
+            xa = a.step(&input(k));
+            xb = b.step(&input(k));
+        }
+        let exact = m.neuron(Branch::Falling).inverse_exact(b.linear.sigma[0]);
+        assert!(
+            (xb - exact).abs() < 1e-12 && (xa - exact).abs() > 1e-6,
+            "{xa} {xb} {exact}"
+        );
+        assert_eq!(b.params().n_rho(), 5);
+    }
+
+    #[test]
     fn out_of_range_sigma_is_clipped_and_counted_not_nan() {
         let m = ModelParams::appendix_b();
         let p = ForwardParams::new(5).unwrap();
