@@ -204,6 +204,9 @@ impl Plant for Bimorph {
         self.sweep(u);
         self.mechanics();
     }
+    fn true_velocity(&self) -> Option<f64> {
+        Some(self.x[1])
+    }
     fn reset(&mut self) {
         self.x = [0.0; 2];
         self.h = 0.0;

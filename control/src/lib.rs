@@ -11,13 +11,16 @@
 //! - [`pid`]: the Åström–Wittenmark PID of Hwang et al. (52), integral action restored.
 //! - [`tf_controller`]: any linear controller from a transfer function or matrices
 //!   and its preset [`h_infinity`], the chapter 5 H∞ controller.
-//! - [`bouc_wen`]: Chen et al.'s bimorph plant with Bouc–Wen hysteresis (SI units).
+//! - [`bouc_wen`]: Chen et al.'s bimorph plant with Bouc–Wen hysteresis (SI units), and
+//!   [`chen_add`], their almost-disturbance-decoupling controller (55)–(59).
+//! - [`smc`]: the sliding-mode controller of Edardar chapter 4, with a velocity observer.
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
 //! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
 //!   results (Edardar Table 3.1) as functions.
 #![deny(missing_docs)]
 
 pub mod bouc_wen;
+pub mod chen_add;
 pub mod error;
 pub mod h_infinity;
 pub mod hysteresis;
@@ -31,6 +34,7 @@ pub mod reproduce;
 pub mod rng;
 pub mod safety;
 pub mod sim;
+pub mod smc;
 pub mod spec;
 pub mod tf_controller;
 
@@ -66,6 +70,10 @@ pub trait Controller: Send {
     /// saturation, rate limiting or a missed-sample fallback), so integrators can avoid
     /// wind-up. The default ignores it.
     fn applied(&mut self, _u: f64) {}
+    /// Offers this cycle's measured output velocity `ẏ` (a second input channel, e.g. the
+    /// simulator's true plant velocity), called before [`Controller::step`] on cycles that
+    /// have one. Controllers that estimate the velocity themselves ignore it (the default).
+    fn velocity(&mut self, _y_dot: f64) {}
     /// Returns to the initial state (as after construction).
     fn reset(&mut self);
 }
@@ -86,4 +94,9 @@ pub trait Plant: Send {
     fn step(&mut self, u: f64);
     /// Returns to the initial state (as after construction), including the noise seed.
     fn reset(&mut self);
+    /// The noise-free output velocity `ẏ` at the current sample instant, if the model has
+    /// one (a simulator may send it as a second input channel). Default: none.
+    fn true_velocity(&self) -> Option<f64> {
+        None
+    }
 }

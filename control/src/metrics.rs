@@ -50,6 +50,50 @@ impl MetricsAccumulator {
     }
 }
 
+/// Settling into a band: the time after which `|e|` stays within `band` for the rest of
+/// the run. Fed every sample from the start (not only the evaluation window).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SettlingTracker {
+    band: f64,
+    /// Time of the sample after the last one outside the band.
+    settled_at: f64,
+    last_outside: bool,
+    any: bool,
+}
+
+impl SettlingTracker {
+    /// Tracks settling into `|e| <= band`.
+    pub fn new(band: f64) -> Self {
+        Self {
+            band,
+            settled_at: 0.0,
+            last_outside: false,
+            any: false,
+        }
+    }
+
+    /// Adds the error `e` of the sample at time `t`; `ts` is the sample period.
+    #[inline]
+    pub fn push(&mut self, t: f64, ts: f64, e: f64) {
+        self.any = true;
+        // NaN counts as outside: an unknown error has not settled.
+        self.last_outside = !(e.abs() <= self.band);
+        if self.last_outside {
+            self.settled_at = t + ts;
+        }
+    }
+
+    /// The band.
+    pub fn band(&self) -> f64 {
+        self.band
+    }
+
+    /// The settling time, or `None` if the last sample (or no sample) was in the band.
+    pub fn settling_time(&self) -> Option<f64> {
+        (self.any && !self.last_outside).then_some(self.settled_at)
+    }
+}
+
 /// Metrics over the samples with `k >= start`, error against the noise-free output.
 pub fn evaluate(trace: &[Sample], start: usize) -> Metrics {
     let mut acc = MetricsAccumulator::default();
@@ -86,5 +130,17 @@ mod tests {
         assert!((m.rms_error - 5f64.sqrt()).abs() < 1e-12);
         assert_eq!(m.peak_abs_u, 2.0);
         assert_eq!(last_periods_start(1e-3, 5000, 10.0, 2.0), 4800);
+    }
+
+    #[test]
+    fn settling_time_is_after_the_last_excursion() {
+        let mut s = SettlingTracker::new(0.1);
+        for (k, e) in [1.0, 0.5, 0.05, 0.2, 0.01, 0.0].iter().enumerate() {
+            s.push(k as f64 * 1e-3, 1e-3, *e);
+        }
+        assert!((s.settling_time().unwrap() - 4e-3).abs() < 1e-12);
+        s.push(6e-3, 1e-3, f64::NAN);
+        assert_eq!(s.settling_time(), None);
+        assert_eq!(SettlingTracker::new(1.0).settling_time(), None);
     }
 }

@@ -111,6 +111,19 @@ impl Sensor {
     }
 }
 
+/// `ẏ = C A x` when `C B = 0` (relative degree >= 2, so `ẏ` does not jump with the held
+/// input); the ZOH keeps the continuous state coordinates, so the row applies to the
+/// discrete state too.
+fn velocity_row(sys: &ContinuousSs) -> Option<Vec<f64>> {
+    let cb = (sys.c() * sys.b())[0];
+    (cb == 0.0).then(|| (sys.c() * sys.a()).iter().copied().collect())
+}
+
+#[inline]
+fn dot(row: &[f64], x: &[f64]) -> f64 {
+    row.iter().zip(x).map(|(a, b)| a * b).sum()
+}
+
 fn strictly_proper(lin: DiscreteSs, field: &str) -> Result<DiscreteSs, ParamError> {
     // A feedthrough would make y[k] depend on u[k], which the cycle order (measure, then
     // compute, then step) cannot provide.
@@ -131,6 +144,7 @@ pub struct HysteresisPlant {
     name: &'static str,
     hysteresis: PiOperator,
     dynamics: DiscreteSs,
+    velocity: Option<Vec<f64>>,
     sensor: Sensor,
 }
 
@@ -143,11 +157,13 @@ impl HysteresisPlant {
         ts: f64,
         sensor: Sensor,
     ) -> Result<Self, ParamError> {
+        let velocity = velocity_row(dynamics);
         let dynamics = strictly_proper(dynamics.zoh(ts)?, "dynamics")?;
         Ok(Self {
             name,
             hysteresis,
             dynamics,
+            velocity,
             sensor,
         })
     }
@@ -176,6 +192,11 @@ impl Plant for HysteresisPlant {
         let displacement = self.hysteresis.apply(u);
         self.dynamics.advance(displacement);
     }
+    fn true_velocity(&self) -> Option<f64> {
+        self.velocity
+            .as_deref()
+            .map(|row| dot(row, self.dynamics.state()))
+    }
     fn reset(&mut self) {
         self.hysteresis.reset();
         self.dynamics.reset();
@@ -187,6 +208,7 @@ impl Plant for HysteresisPlant {
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinearPlant {
     dynamics: DiscreteSs,
+    velocity: Option<Vec<f64>>,
     sensor: Sensor,
 }
 
@@ -196,6 +218,7 @@ impl LinearPlant {
         let sys = ContinuousSs::from_tf(num, den)?;
         Ok(Self {
             dynamics: strictly_proper(sys.zoh(ts)?, "num")?,
+            velocity: velocity_row(&sys),
             sensor,
         })
     }
@@ -217,6 +240,11 @@ impl Plant for LinearPlant {
     }
     fn step(&mut self, u: f64) {
         self.dynamics.advance(u);
+    }
+    fn true_velocity(&self) -> Option<f64> {
+        self.velocity
+            .as_deref()
+            .map(|row| dot(row, self.dynamics.state()))
     }
     fn reset(&mut self) {
         self.dynamics.reset();

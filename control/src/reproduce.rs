@@ -1,4 +1,16 @@
 //! Reproductions of published results, shared by the tests and the `reproduce` command.
+//!
+//! - this module: Edardar Table 3.1 (PI + feedforward + inverse);
+//! - [`table_5_1`]: Edardar Table 5.1 (PI, SMC, H∞ at 50 µm);
+//! - [`chen`]: Chen et al.'s 30 Hz cosine and 34 Hz sine on the Bouc–Wen bimorph;
+//! - [`bounds`]: the chapter 2 inversion-error bounds against the printed ones;
+//! - [`cases`]: every case as rows of (experiment, quantity, paper, ours), for the
+//!   `hil reproduce` command.
+
+pub mod bounds;
+pub mod cases;
+pub mod chen;
+pub mod table_5_1;
 
 use crate::error::ParamError;
 use crate::hysteresis::{nano_op65::WEIGHT_PERTURBATION, PiInverse, ThresholdConvention};

@@ -115,6 +115,10 @@ impl<C: Controller> Controller for SafetyWrapper<C> {
         self.inner.applied(u);
     }
 
+    fn velocity(&mut self, y_dot: f64) {
+        self.inner.velocity(y_dot);
+    }
+
     fn reset(&mut self) {
         self.inner.reset();
         self.last = Self::rest(&self.limits);
@@ -133,6 +137,9 @@ impl Controller for Box<dyn Controller> {
     }
     fn applied(&mut self, u: f64) {
         (**self).applied(u)
+    }
+    fn velocity(&mut self, y_dot: f64) {
+        (**self).velocity(y_dot)
     }
     fn reset(&mut self) {
         (**self).reset()

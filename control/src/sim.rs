@@ -1,6 +1,8 @@
 //! An in-process closed loop, in the same cycle order as the hardware loop:
 //! at sample k, `t = k·T`, `y_k = plant.measure()`, `u_k = controller.step(r(t_k), y_k)`,
-//! `plant.step(u_k)`.
+//! `plant.step(u_k)`. A plant's true velocity, when it has one, is offered to the
+//! controller before `step` ([`Controller::velocity`]), as the simulator does over its
+//! second input channel.
 
 use crate::error::ParamError;
 use crate::reference::Reference;
@@ -57,6 +59,10 @@ pub fn run(
         let rs = reference.eval(t);
         let y_true = plant.true_output();
         let y = plant.measure();
+        // What plant-sim sends as its second input channel.
+        if let Some(v) = plant.true_velocity() {
+            controller.velocity(v);
+        }
         let u = controller.step(&CycleInput {
             t,
             r: rs.r,

@@ -1,6 +1,8 @@
 //! Rate-independent hysteresis: the play operator, the Prandtl–Ishlinskii (PI) operator
-//! built from weighted plays, and its analytic inverse.
+//! built from weighted plays, its analytic inverse, and the loop segments and
+//! inversion-error bounds of Edardar chapter 2 ([`bounds`]).
 
+pub mod bounds;
 mod play;
 mod prandtl_ishlinskii;
 

@@ -1,0 +1,491 @@
+//! Sliding-mode control of Edardar chapter 4 for a second-order plant preceded by
+//! hysteresis, `ẍ = −a1 ẋ − a0 x + a0 (u_d + d)` (4.1), `d` the inversion error:
+//!
+//! - error `e1 = y − y_r`, `e2 = ẏ − ẏ_r`, integral state `ė0 = e1` (4.4);
+//! - integral sliding surface `s = e2 + σ1 e1 + σ0 e0` (4.5);
+//! - equivalent control (4.7), `u_eq = [(a1 − σ1) e2 + (a0 − σ0) e1 + a1 ẏ_r + a0 y_r + ÿ_r] / a0`;
+//! - switching control `u_s = −β sat(s/μ)` (4.18) with the self-adjusting gain of (4.17),
+//!   `β = (k1 + k0 |u_eq|)/(1 − k0) + b0`, `k0`, `k1` the inversion-error bound
+//!   `|d| <= k1 + k0 |u_d|` of chapter 2 (see [`crate::hysteresis::bounds`]);
+//! - `u_d = u_eq + u_s`, then the nominal inverse `v = Γ_m^{-1}[u_d]`.
+//!
+//! Only the position is measured (section 4.6), so `ẏ` comes from a linear observer of
+//! the nominal linear dynamics driven by `u_d` (the inverse makes the hysteresis output
+//! ≈ `u_d`): a discrete current estimator, exact ZOH model, both error poles at
+//! `exp(−p T)` for the configured `observer_pole` p (rad/s). With
+//! [`VelocitySource::Plant`] the controller instead uses the velocity offered each cycle
+//! through [`Controller::velocity`] (the simulator's true plant velocity, sent as a second
+//! input channel); on a cycle without one it falls back to the observer, which always runs,
+//! and counts the fallback.
+//!
+//! Time is discretised at the loop's sample period: `e0` by the trapezoidal rule. The
+//! inner loop `ṡ = −a0 β s / μ` is fast (≈ 1.5e5 rad/s with the chapter 4 numbers), so the
+//! sample period must satisfy `a0 β T / μ < 2`; run it at 200 kHz or faster.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{finite, non_negative, positive, sample_period, ParamError};
+use crate::hysteresis::PiInverse;
+use crate::{Controller, CycleInput};
+
+/// Where the controller takes `ẏ` from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocitySource {
+    /// The built-in linear observer (the experiment of section 4.6).
+    #[default]
+    Observer,
+    /// The velocity offered each cycle by the I/O side (simulation only), observer as
+    /// fallback.
+    Plant,
+}
+
+/// Validated parameters of [`Smc`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SmcParams {
+    a0: f64,
+    a1: f64,
+    sigma0: f64,
+    sigma1: f64,
+    mu: f64,
+    k0: f64,
+    k1: f64,
+    b0: f64,
+    equivalent_control: bool,
+    velocity: VelocitySource,
+    observer_pole: f64,
+}
+
+impl SmcParams {
+    /// The section 4.5 sinusoid simulations on the Nano-OP65: `a1 = 5.743e3`,
+    /// `a0 = 1.717e8`, `σ1 = 3e4`, `σ0 = 3e5`, `μ = 1e4`, slope–intercept bound
+    /// `k0 = 0.09`, `k1 = 3.6`, `b0 = 0`, observer poles at 5 ω_n.
+    pub fn edardar_4_5() -> Self {
+        Self {
+            a0: crate::plant::NANO_OP65_A0,
+            a1: crate::plant::NANO_OP65_A1,
+            sigma0: 3e5,
+            sigma1: 3e4,
+            mu: 1e4,
+            k0: 0.09,
+            k1: 3.6,
+            b0: 0.0,
+            equivalent_control: true,
+            velocity: VelocitySource::Observer,
+            observer_pole: 5.0 * crate::plant::NANO_OP65_A0.sqrt(),
+        }
+    }
+
+    /// Checks `a0, σ1, σ0, μ, observer_pole > 0` (so `λ² + σ1 λ + σ0` is Hurwitz),
+    /// `a1, k1, b0 >= 0`, `0 <= k0 < 1`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        a0: f64,
+        a1: f64,
+        sigma0: f64,
+        sigma1: f64,
+        mu: f64,
+        k0: f64,
+        k1: f64,
+        b0: f64,
+        equivalent_control: bool,
+        velocity: VelocitySource,
+        observer_pole: f64,
+    ) -> Result<Self, ParamError> {
+        if !(k0.is_finite() && (0.0..1.0).contains(&k0)) {
+            return Err(ParamError::new(
+                "k0",
+                format!("must be in [0, 1) (eq. 4.17 divides by 1 − k0), got {k0}"),
+            ));
+        }
+        Ok(Self {
+            a0: positive("a0", a0)?,
+            a1: non_negative("a1", a1)?,
+            sigma0: positive("sigma0", sigma0)?,
+            sigma1: positive("sigma1", sigma1)?,
+            mu: positive("mu", mu)?,
+            k0,
+            k1: non_negative("k1", k1)?,
+            b0: non_negative("b0", b0)?,
+            equivalent_control,
+            velocity,
+            observer_pole: positive("observer_pole", observer_pole)?,
+        })
+    }
+
+    /// `(σ0, σ1, μ)`.
+    pub fn surface(&self) -> (f64, f64, f64) {
+        (self.sigma0, self.sigma1, self.mu)
+    }
+
+    /// `(k0, k1)` of the inversion-error bound.
+    pub fn bound(&self) -> (f64, f64) {
+        (self.k0, self.k1)
+    }
+
+    /// Where `ẏ` comes from.
+    pub fn velocity_source(&self) -> VelocitySource {
+        self.velocity
+    }
+}
+
+/// A discrete current estimator of `(x, ẋ)` for `ẍ = −a1 ẋ − a0 x + a0 u`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VelocityObserver {
+    ad: [[f64; 2]; 2],
+    bd: [f64; 2],
+    l: [f64; 2],
+    x: [f64; 2],
+}
+
+impl VelocityObserver {
+    /// Exact ZOH model at `ts`, both estimation-error poles at `exp(−pole·ts)`.
+    pub fn new(a0: f64, a1: f64, pole: f64, ts: f64) -> Result<Self, ParamError> {
+        use nalgebra::{Matrix2, Matrix3, RowVector2, Vector2};
+        let mut m = Matrix3::zeros();
+        m[(0, 1)] = ts;
+        m[(1, 0)] = -a0 * ts;
+        m[(1, 1)] = -a1 * ts;
+        m[(1, 2)] = a0 * ts;
+        let e = m.exp();
+        let ad = Matrix2::new(e[(0, 0)], e[(0, 1)], e[(1, 0)], e[(1, 1)]);
+        let bd = [e[(0, 2)], e[(1, 2)]];
+        // Error dynamics (I − L C) Ad: Ackermann on the pair (Ad, C Ad).
+        let c = RowVector2::new(1.0, 0.0) * ad;
+        let obs = Matrix2::from_rows(&[c, c * ad]);
+        let zp = (-pole * ts).exp();
+        let phi = ad * ad - ad * (2.0 * zp) + Matrix2::identity() * (zp * zp);
+        let l = obs
+            .try_inverse()
+            .map(|oi| phi * oi * Vector2::new(0.0, 1.0))
+            .ok_or_else(|| ParamError::new("observer_pole", "model is not observable"))?;
+        let ad = [[ad[(0, 0)], ad[(0, 1)]], [ad[(1, 0)], ad[(1, 1)]]];
+        let out = Self {
+            ad,
+            bd,
+            l: [l[0], l[1]],
+            x: [0.0; 2],
+        };
+        for v in out.ad.iter().flatten().chain(&out.bd).chain(&out.l) {
+            finite("observer_pole", *v)?;
+        }
+        Ok(out)
+    }
+
+    /// Propagates with the input `u` applied over the last period and corrects with `y`;
+    /// returns the estimate `(x, ẋ)`.
+    #[inline]
+    pub fn update(&mut self, u_prev: f64, y: f64) -> [f64; 2] {
+        let a = &self.ad;
+        let p0 = a[0][0] * self.x[0] + a[0][1] * self.x[1] + self.bd[0] * u_prev;
+        let p1 = a[1][0] * self.x[0] + a[1][1] * self.x[1] + self.bd[1] * u_prev;
+        let innov = y - p0;
+        self.x = [p0 + self.l[0] * innov, p1 + self.l[1] * innov];
+        self.x
+    }
+
+    /// Sets the estimate (e.g. to a known rest position).
+    pub fn set(&mut self, x: [f64; 2]) {
+        self.x = x;
+    }
+
+    /// The current estimate.
+    pub fn estimate(&self) -> [f64; 2] {
+        self.x
+    }
+}
+
+/// The chapter 4 sliding-mode controller. Output: `v` with an inverse, else `u_d`.
+#[derive(Clone, Debug)]
+pub struct Smc {
+    params: SmcParams,
+    ts: f64,
+    inverse: Option<PiInverse>,
+    observer: VelocityObserver,
+    initial_observer: VelocityObserver,
+    state: State,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct State {
+    e0: f64,
+    e1_prev: f64,
+    increment: f64,
+    u_d: f64,
+    out: f64,
+    s: f64,
+    beta: f64,
+    offered: Option<f64>,
+    fallbacks: u64,
+    started: bool,
+}
+
+impl Smc {
+    /// A controller stepped every `ts` seconds.
+    pub fn new(params: SmcParams, ts: f64, inverse: Option<PiInverse>) -> Result<Self, ParamError> {
+        let ts = sample_period("ts", ts)?;
+        let observer = VelocityObserver::new(params.a0, params.a1, params.observer_pole, ts)?;
+        Ok(Self {
+            params,
+            ts,
+            inverse,
+            observer,
+            initial_observer: observer,
+            state: State::default(),
+        })
+    }
+
+    /// The active parameters.
+    pub fn params(&self) -> &SmcParams {
+        &self.params
+    }
+
+    /// The sliding variable `s` at the last sample.
+    pub fn sliding_variable(&self) -> f64 {
+        self.state.s
+    }
+
+    /// The switching gain `β` at the last sample.
+    pub fn switching_gain(&self) -> f64 {
+        self.state.beta
+    }
+
+    /// The last `u_d`.
+    pub fn last_u_d(&self) -> f64 {
+        self.state.u_d
+    }
+
+    /// The observer's `(y, ẏ)` estimate.
+    pub fn observer_estimate(&self) -> [f64; 2] {
+        self.observer.estimate()
+    }
+
+    /// Cycles in [`VelocitySource::Plant`] mode that had no velocity and used the observer.
+    pub fn velocity_fallbacks(&self) -> u64 {
+        self.state.fallbacks
+    }
+
+    /// Changes the surface, bound or boundary layer without a jump in `s`: the integral
+    /// state is rewritten so the new surface has the old value at the last sample. The
+    /// model (`a0`, `a1`) and the observer stay as they are.
+    pub fn retune(&mut self, mut params: SmcParams) {
+        params.a0 = self.params.a0;
+        params.a1 = self.params.a1;
+        params.observer_pole = self.params.observer_pole;
+        let s = &mut self.state;
+        if s.started {
+            let e2 = s.s - self.params.sigma1 * s.e1_prev - self.params.sigma0 * s.e0;
+            s.e0 = (s.s - e2 - params.sigma1 * s.e1_prev) / params.sigma0;
+        }
+        s.increment = 0.0;
+        self.params = params;
+    }
+}
+
+#[inline]
+fn sat(x: f64) -> f64 {
+    x.clamp(-1.0, 1.0)
+}
+
+impl Controller for Smc {
+    fn name(&self) -> &'static str {
+        "smc"
+    }
+
+    fn sample_period(&self) -> f64 {
+        self.ts
+    }
+
+    fn velocity(&mut self, y_dot: f64) {
+        if y_dot.is_finite() {
+            self.state.offered = Some(y_dot);
+        }
+    }
+
+    fn step(&mut self, input: &CycleInput) -> f64 {
+        let p = &self.params;
+        let s = &mut self.state;
+        if !s.started {
+            // Start the estimate at the first measurement, at rest.
+            self.observer.set([input.y, 0.0]);
+        }
+        let est = self.observer.update(s.u_d, input.y);
+        let y_dot = match (p.velocity, s.offered.take()) {
+            (VelocitySource::Plant, Some(v)) => v,
+            (VelocitySource::Plant, None) => {
+                s.fallbacks += 1;
+                est[1]
+            }
+            (VelocitySource::Observer, _) => est[1],
+        };
+        let e1 = input.y - input.r;
+        let e2 = y_dot - input.r_dot;
+        s.increment = if s.started {
+            0.5 * self.ts * (s.e1_prev + e1)
+        } else {
+            0.0
+        };
+        s.e0 += s.increment;
+        s.e1_prev = e1;
+        s.started = true;
+        s.s = e2 + p.sigma1 * e1 + p.sigma0 * s.e0;
+        let u_eq = if p.equivalent_control {
+            ((p.a1 - p.sigma1) * e2
+                + (p.a0 - p.sigma0) * e1
+                + p.a1 * input.r_dot
+                + p.a0 * input.r
+                + input.r_ddot)
+                / p.a0
+        } else {
+            0.0
+        };
+        s.beta = (p.k1 + p.k0 * u_eq.abs()) / (1.0 - p.k0) + p.b0;
+        s.u_d = u_eq - s.beta * sat(s.s / p.mu);
+        s.out = match &mut self.inverse {
+            Some(inv) => inv.apply(s.u_d),
+            None => s.u_d,
+        };
+        s.out
+    }
+
+    fn applied(&mut self, u: f64) {
+        let s = &mut self.state;
+        if u != s.out {
+            // Conditional integration: a limited command keeps the integral from growing.
+            s.e0 -= s.increment;
+        }
+        s.increment = 0.0;
+    }
+
+    fn reset(&mut self) {
+        self.state = State::default();
+        self.observer = self.initial_observer;
+        if let Some(inv) = &mut self.inverse {
+            inv.reset();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hysteresis::PiInverse;
+    use crate::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
+    use crate::reference::Reference;
+    use crate::Plant;
+
+    #[test]
+    fn observer_tracks_the_velocity_of_the_linear_model() {
+        let ts = 5e-6;
+        let (a0, a1) = (crate::plant::NANO_OP65_A0, crate::plant::NANO_OP65_A1);
+        let mut obs = VelocityObserver::new(a0, a1, 5.0 * a0.sqrt(), ts).unwrap();
+        // Truth: the same ZOH model, started elsewhere, driven by a sine.
+        let mut x = [3.0, -1e4];
+        let mut worst_late: f64 = 0.0;
+        let mut u_prev = 0.0;
+        for k in 0..20_000 {
+            let u = 20.0 * (2.0 * std::f64::consts::PI * 50.0 * k as f64 * ts).sin();
+            let est = obs.update(u_prev, x[0]);
+            if k > 2_000 {
+                worst_late = worst_late.max((est[1] - x[1]).abs());
+            }
+            let (ad, bd) = (obs.ad, obs.bd);
+            x = [
+                ad[0][0] * x[0] + ad[0][1] * x[1] + bd[0] * u,
+                ad[1][0] * x[0] + ad[1][1] * x[1] + bd[1] * u,
+            ];
+            u_prev = u;
+        }
+        assert!(worst_late < 1e-6, "{worst_late}");
+    }
+
+    fn closed_loop(velocity: VelocitySource, f: f64) -> (f64, u64) {
+        let ts = 5e-6;
+        let mut plant = nano_op65(
+            &NanoOp65Options {
+                weight_perturbation: 0.15,
+                ..Default::default()
+            },
+            ts,
+        )
+        .unwrap();
+        let params = SmcParams {
+            velocity,
+            ..SmcParams::edardar_4_5()
+        };
+        let inv = PiInverse::new(&nano_op65_hysteresis(Default::default()));
+        let mut c = Smc::new(params, ts, Some(inv)).unwrap();
+        let r = Reference::sine(25.0, f, 25.0, 0.0).unwrap();
+        let n = (0.1 / ts) as usize;
+        let mut worst: f64 = 0.0;
+        let mut k = 0;
+        let mut ctrl_plant = |plant: &mut dyn Plant, c: &mut Smc| {
+            let rs = r.eval(k as f64 * ts);
+            if let Some(v) = plant.true_velocity() {
+                c.velocity(v);
+            }
+            let y = plant.measure();
+            let u = c.step(&CycleInput {
+                t: k as f64 * ts,
+                r: rs.r,
+                r_dot: rs.r_dot,
+                r_ddot: rs.r_ddot,
+                y,
+            });
+            plant.step(u);
+            k += 1;
+            rs.r - y
+        };
+        for i in 0..n {
+            let e = ctrl_plant(&mut plant, &mut c);
+            if i > n / 2 {
+                worst = worst.max(e.abs());
+            }
+        }
+        (worst, c.velocity_fallbacks())
+    }
+
+    #[test]
+    fn tracks_a_sine_within_a_fraction_of_a_micrometre_with_either_velocity() {
+        let (obs, _) = closed_loop(VelocitySource::Observer, 50.0);
+        let (plant, fallbacks) = closed_loop(VelocitySource::Plant, 50.0);
+        println!("50 Hz, 25 µm: max |e| observer {obs:.4} µm, true velocity {plant:.4} µm");
+        assert!(obs < 1.0 && plant < 0.3, "{obs} {plant}");
+        assert_eq!(fallbacks, 0);
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        let p = SmcParams::edardar_4_5();
+        let e = SmcParams::new(
+            p.a0,
+            p.a1,
+            p.sigma0,
+            p.sigma1,
+            p.mu,
+            1.0,
+            p.k1,
+            0.0,
+            true,
+            VelocitySource::Observer,
+            1e4,
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "k0");
+        let e = SmcParams::new(
+            p.a0,
+            p.a1,
+            p.sigma0,
+            0.0,
+            p.mu,
+            0.1,
+            p.k1,
+            0.0,
+            true,
+            VelocitySource::Observer,
+            1e4,
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "sigma1");
+    }
+}
