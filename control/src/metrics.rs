@@ -77,7 +77,7 @@ impl SettlingTracker {
     pub fn push(&mut self, t: f64, ts: f64, e: f64) {
         self.any = true;
         // NaN counts as outside: an unknown error has not settled.
-        self.last_outside = !(e.abs() <= self.band);
+        self.last_outside = e.is_nan() || e.abs() > self.band;
         if self.last_outside {
             self.settled_at = t + ts;
         }

@@ -35,6 +35,12 @@ pub enum ControllerSpec {
     HInfinity(HInfinitySpec),
     /// The Åström–Wittenmark PID of Hwang, Jan & Chen (52), with the corrected `s0`.
     Pid(PidSpec),
+    // --- issue 3 (chapter 4 SMC, Chen et al.) ---
+    /// Edardar chapter 4: sliding-mode control with the nominal inverse.
+    Smc(SmcSpec),
+    /// Chen et al. (55)–(59): almost-disturbance-decoupling controller, SI units.
+    ChenAdd(ChenAddSpec),
+    // --- end issue 3 ---
 }
 
 fn pid_default() -> PidParams {
@@ -397,6 +403,165 @@ impl InverseSpec {
     }
 }
 
+// --- issue 3: specs of the chapter 4 SMC and Chen's controller ---
+
+fn smc_default() -> crate::smc::SmcParams {
+    crate::smc::SmcParams::edardar_4_5()
+}
+fn smc_a0() -> f64 {
+    crate::plant::NANO_OP65_A0
+}
+fn smc_a1() -> f64 {
+    crate::plant::NANO_OP65_A1
+}
+fn smc_sigma0() -> f64 {
+    smc_default().surface().0
+}
+fn smc_sigma1() -> f64 {
+    smc_default().surface().1
+}
+fn smc_mu() -> f64 {
+    smc_default().surface().2
+}
+fn smc_k0() -> f64 {
+    smc_default().bound().0
+}
+fn smc_k1() -> f64 {
+    smc_default().bound().1
+}
+fn smc_observer_pole() -> f64 {
+    5.0 * crate::plant::NANO_OP65_A0.sqrt()
+}
+fn yes() -> bool {
+    true
+}
+fn chen_eps() -> f64 {
+    1.0 / 3000.0
+}
+
+/// Parameters of the `smc` controller (Edardar chapter 4). Defaults: the Nano-OP65 model
+/// (`a0 = 1.717e8`, `a1 = 5.743e3`) and the section 4.5 sinusoid runs (`σ1 = 3e4`,
+/// `σ0 = 3e5`, `μ = 1e4`, slope–intercept bound `k0 = 0.09`, `k1 = 3.6`), velocity from
+/// the observer, inverse `nano-op65`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SmcSpec {
+    /// Model `a0` (`ω_n²`), 1/s².
+    #[serde(default = "smc_a0")]
+    pub a0: f64,
+    /// Model `a1` (`2ζω_n`), 1/s.
+    #[serde(default = "smc_a1")]
+    pub a1: f64,
+    /// Surface coefficient of the error integral, 1/s².
+    #[serde(default = "smc_sigma0")]
+    pub sigma0: f64,
+    /// Surface coefficient of the error, 1/s.
+    #[serde(default = "smc_sigma1")]
+    pub sigma1: f64,
+    /// Boundary layer `μ` (units of `s`: output per second).
+    #[serde(default = "smc_mu")]
+    pub mu: f64,
+    /// Inversion-error bound gain `k0` in [0, 1).
+    #[serde(default = "smc_k0")]
+    pub k0: f64,
+    /// Inversion-error bound constant `k1` (output units).
+    #[serde(default = "smc_k1")]
+    pub k1: f64,
+    /// Margin `b0` added to `β` (default 0).
+    #[serde(default)]
+    pub b0: f64,
+    /// Include the equivalent control (4.7) (default true; false: switching only).
+    #[serde(default = "yes")]
+    pub equivalent_control: bool,
+    /// `observer` (default) or `plant` (the simulator's true velocity, second input
+    /// channel; observer as fallback).
+    #[serde(default)]
+    pub velocity: crate::smc::VelocitySource,
+    /// Observer error poles, rad/s (default 5 ω_n).
+    #[serde(default = "smc_observer_pole")]
+    pub observer_pole: f64,
+    /// Inverse (default `"nano-op65"`); `"none"` outputs `u_d`.
+    #[serde(default = "default_hinf_inverse")]
+    pub inverse: InverseChoice,
+    /// Lower output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_min: Option<f64>,
+    /// Upper output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_max: Option<f64>,
+    /// Largest output change per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit: Option<f64>,
+}
+
+/// Parameters of the `chen-add` controller; defaults `ε1 = ε2 = 1/3000`, Tustin.
+/// Inputs and reference in metres, output in volts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChenAddSpec {
+    /// `ε1 > 0`.
+    #[serde(default = "chen_eps")]
+    pub eps1: f64,
+    /// `ε2 > 0`.
+    #[serde(default = "chen_eps")]
+    pub eps2: f64,
+    /// `tustin` (default) or `zoh`.
+    #[serde(default)]
+    pub discretisation: crate::chen_add::ChenDiscretisation,
+    /// Lower output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_min: Option<f64>,
+    /// Upper output limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_max: Option<f64>,
+    /// Largest output change per second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slew_limit: Option<f64>,
+}
+
+fn build_issue_3(
+    spec: &ControllerSpec,
+    ts: f64,
+) -> Option<Result<Box<dyn Controller>, ParamError>> {
+    let build = || -> Result<Box<dyn Controller>, ParamError> {
+        match spec {
+            ControllerSpec::Smc(s) => {
+                let params = crate::smc::SmcParams::new(
+                    s.a0,
+                    s.a1,
+                    s.sigma0,
+                    s.sigma1,
+                    s.mu,
+                    s.k0,
+                    s.k1,
+                    s.b0,
+                    s.equivalent_control,
+                    s.velocity,
+                    s.observer_pole,
+                )?;
+                let inverse = match &s.inverse {
+                    InverseChoice::On(i) => build_inverse(Some(i))?,
+                    InverseChoice::Off(NoInverse::None) => None,
+                };
+                let limits = Limits::new(s.output_min, s.output_max, s.slew_limit)?;
+                Ok(limited(crate::smc::Smc::new(params, ts, inverse)?, limits))
+            }
+            ControllerSpec::ChenAdd(s) => {
+                let params = crate::chen_add::ChenAddParams::new(s.eps1, s.eps2, s.discretisation)?;
+                let limits = Limits::new(s.output_min, s.output_max, s.slew_limit)?;
+                Ok(limited(crate::chen_add::ChenAdd::new(params, ts)?, limits))
+            }
+            _ => unreachable!("only issue-3 variants reach here"),
+        }
+    };
+    match spec {
+        ControllerSpec::Smc(_) | ControllerSpec::ChenAdd(_) => Some(build()),
+        _ => None,
+    }
+}
+
+// --- end issue 3 ---
+
 impl ControllerSpec {
     /// Builds the controller for sample period `ts`, wrapped in output limits if any.
     pub fn build(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
@@ -404,6 +569,9 @@ impl ControllerSpec {
     }
 
     fn build_inner(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
+        if let Some(c) = build_issue_3(self, ts) {
+            return c;
+        }
         match self {
             Self::PiFf(s) => {
                 let params = PiFfParams::new(s.kp, s.ki, s.g, s.integrator)?;
@@ -454,6 +622,7 @@ impl ControllerSpec {
                     limits,
                 ))
             }
+            Self::Smc(_) | Self::ChenAdd(_) => unreachable!("built by build_issue_3"),
         }
     }
 }
@@ -887,6 +1056,10 @@ mod tests {
             ("kind = \"pid\"", "pid"),
             ("kind = \"pid\"\nkp = 2.0\nti = 0.01\ntd = 0.0\nb = 1.0\ninverse = \"nano-op65\"\noutput_min = -5.0", "pid"),
             ("kind = \"h-infinity\"\ninverse = \"none\"\nfeedforward_gain = 0.5\nprewarp_frequency = 250.0", "h-infinity"),
+            ("kind = \"smc\"", "smc"),
+            ("kind = \"smc\"\nk0 = 0.05\nk1 = 7.0\nvelocity = \"plant\"\ninverse = \"none\"\noutput_max = 10.0", "smc"),
+            ("kind = \"chen-add\"", "chen-add"),
+            ("kind = \"chen-add\"\neps1 = 0.001\ndiscretisation = \"zoh\"\noutput_min = -112.5\noutput_max = 112.5", "chen-add"),
         ] {
             let spec: ControllerSpec = toml::from_str(text).expect(text);
             assert_eq!(spec.build(1e-4).expect(text).name(), name);
@@ -921,6 +1094,9 @@ mod tests {
             ("kind = \"linear\"\nnum = [1.0]\nden = [1.0, 0.5]\nprewarp_frequency = 6000.0", "controller.prewarp_frequency"),
             ("kind = \"linear\"\nnum = [1.0]\nden = [1.0, 0.5]\ndiscretisation = \"zoh\"\nprewarp_frequency = 60.0", "controller.prewarp_frequency"),
             ("kind = \"h-infinity\"\nden = [1.0, 2.0, 3.0, 4.0, 5.0]\nnum = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]", "controller.num"),
+            ("kind = \"smc\"\nk0 = 1.5", "controller.k0"),
+            ("kind = \"smc\"\nmu = 0.0", "controller.mu"),
+            ("kind = \"chen-add\"\neps2 = -1.0", "controller.eps2"),
         ] {
             let spec: ControllerSpec = toml::from_str(text).expect(text);
             assert_eq!(spec.build(1e-4).err().expect(text).field, field, "{text}");

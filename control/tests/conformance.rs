@@ -25,9 +25,11 @@ fn controller_variant(s: &ControllerSpec) -> usize {
         ControllerSpec::Linear(_) => 1,
         ControllerSpec::HInfinity(_) => 2,
         ControllerSpec::Pid(_) => 3,
+        ControllerSpec::Smc(_) => 4,
+        ControllerSpec::ChenAdd(_) => 5,
     }
 }
-const CONTROLLER_VARIANTS: usize = 4;
+const CONTROLLER_VARIANTS: usize = 6;
 
 fn plant_variant(s: &PlantSpec) -> usize {
     match s {
@@ -50,6 +52,11 @@ const CONTROLLERS: &[&str] = &[
     "kind = \"pid\"",
     "kind = \"pid\"\nkp = 0.2\nti = 0.002\ntd = 1e-5\nn = 10.0\nb = 1.0\ninverse = \"nano-op65\"",
     "kind = \"pid\"\nkp = 0.2\nti = 0.002\ntd = 0.0\noutput_min = -8.0\noutput_max = 8.0",
+    "kind = \"smc\"",
+    "kind = \"smc\"\nk0 = 0.05\nk1 = 7.0\nvelocity = \"plant\"\noutput_min = -8.0\noutput_max = 8.0\nslew_limit = 1e6",
+    "kind = \"smc\"\nequivalent_control = false\ninverse = \"none\"",
+    "kind = \"chen-add\"\noutput_min = -112.5\noutput_max = 112.5",
+    "kind = \"chen-add\"\ndiscretisation = \"zoh\"",
 ];
 
 const PLANTS: &[&str] = &[
@@ -142,6 +149,9 @@ fn every_controller_and_plant_steps_without_allocating() {
             for (i, c) in ctrls.iter_mut().enumerate() {
                 let p = &mut plants[i % PLANTS.len()];
                 let y = p.measure();
+                if let Some(v) = p.true_velocity() {
+                    c.velocity(v);
+                }
                 let u = c.step(&CycleInput {
                     t,
                     r: rs.r,
@@ -237,4 +247,82 @@ fn h_infinity_feedforward_change_in_the_loop_is_bumpless() {
         "jump {jump}, typical {typical}"
     );
     assert!(typical < 0.1, "{typical}");
+}
+
+#[test]
+fn smc_retune_in_the_loop_is_bumpless() {
+    use hil_control::smc::{Smc, SmcParams, VelocitySource};
+    let ts = 5e-6;
+    let mut plant = nano_op65(
+        &NanoOp65Options {
+            weight_perturbation: 0.15,
+            ..Default::default()
+        },
+        ts,
+    )
+    .unwrap();
+    let inv = PiInverse::new(&nano_op65_hysteresis(Default::default()));
+    let mut c = Smc::new(SmcParams::edardar_4_5(), ts, Some(inv)).unwrap();
+    let r = Reference::sine(25.0, 20.0, 0.0, 0.0).unwrap();
+    let mut u_d = Vec::new();
+    let mut s = Vec::new();
+    let step = |plant: &mut dyn Plant, c: &mut Smc, k: usize| {
+        let rs = r.eval(k as f64 * ts);
+        let y = plant.measure();
+        let u = c.step(&CycleInput {
+            t: k as f64 * ts,
+            r: rs.r,
+            r_dot: rs.r_dot,
+            r_ddot: rs.r_ddot,
+            y,
+        });
+        plant.step(u);
+        (c.last_u_d(), c.sliding_variable())
+    };
+    let switch = 20_000;
+    for k in 0..switch {
+        let (a, b) = step(&mut plant, &mut c, k);
+        u_d.push(a);
+        s.push(b);
+    }
+    let typical = u_d[u_d.len() - 200..]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    // Halve σ0 and double σ1: a plain switch would move s by Δσ1 e1 + Δσ0 e0.
+    let (s0, s1, mu) = c.params().surface();
+    let (k0, k1) = c.params().bound();
+    let p = SmcParams::new(
+        hil_control::plant::NANO_OP65_A0,
+        hil_control::plant::NANO_OP65_A1,
+        0.5 * s0,
+        2.0 * s1,
+        mu,
+        k0,
+        k1,
+        0.0,
+        true,
+        VelocitySource::Observer,
+        1.0,
+    )
+    .unwrap();
+    c.retune(p);
+    let (after, s_after) = step(&mut plant, &mut c, switch);
+    let jump = (after - u_d[switch - 1]).abs();
+    let s_typical = s[s.len() - 200..]
+        .windows(2)
+        .map(|w| (w[1] - w[0]).abs())
+        .fold(0.0, f64::max);
+    // With twice σ1 the next increment of s is itself up to ~2x the old typical one; a
+    // plain switch would jump by Δσ1 e1 + Δσ0 e0, hundreds of times that, and leave the
+    // boundary layer |s| <= μ.
+    assert!(
+        (s_after - s[switch - 1]).abs() < 5.0 * s_typical + 1e-9,
+        "s jumped {} (typical {s_typical})",
+        s_after - s[switch - 1]
+    );
+    assert!(s_after.abs() < mu, "{s_after}");
+    // u_eq itself changes with σ by (Δσ1 e2 + Δσ0 e1)/a0 (eq. 4.7): e2 is the velocity
+    // error, a few hundred µm/s here, so ~0.2 µm (< 1 % of the 25 µm amplitude) remains.
+    assert!(jump < 0.02 * 25.0, "u_d jump {jump}, typical {typical}");
 }

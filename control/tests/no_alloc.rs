@@ -33,6 +33,8 @@ fn controllers() -> Vec<Box<dyn Controller>> {
         "kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]\nfeedforward_gain = 1.0",
         "kind = \"h-infinity\"\noutput_min = -10.0\noutput_max = 10.0",
         "kind = \"pid\"\nkp = 1e5\nti = 0.01\ntd = 1e-4\nb = 1.0\noutput_min = -112.5\noutput_max = 112.5",
+        "kind = \"smc\"\nvelocity = \"plant\"\noutput_min = -10.0\noutput_max = 10.0",
+        "kind = \"chen-add\"\noutput_min = -112.5\noutput_max = 112.5",
     ]
     .iter()
     .map(|s| toml::from_str::<ControllerSpec>(s).unwrap().build(TS).unwrap())
@@ -47,6 +49,8 @@ fn plants() -> Vec<Box<dyn Plant>> {
         "kind = \"linear-tf\"\nnum = [1.717e8]\nden = [1.0, 5.743e3, 1.717e8]",
         "kind = \"nano-op65\"",
         "kind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-1e-4, 1e-4]",
+        "kind = \"nano-op65\"\nweight_perturbation = 0.15",
+        "kind = \"bimorph\"",
     ]
     .iter()
     .map(|s| toml::from_str::<PlantSpec>(s).unwrap().build(TS).unwrap())
@@ -71,6 +75,9 @@ fn steps_and_eval_do_not_allocate() {
                 let p = &mut plants[i];
                 let rs = refs[i % refs.len()].eval(t);
                 let y = p.measure();
+                if let Some(v) = p.true_velocity() {
+                    c.velocity(v);
+                }
                 let u = c.step(&CycleInput {
                     t,
                     r: rs.r,

@@ -188,9 +188,9 @@ mod tests {
 
     #[test]
     fn pi_column_within_15_percent_at_1_to_400_hz_with_half_width_thresholds() {
-        for i in 0..LOW.len() {
+        for (i, f) in LOW.iter().enumerate() {
             let r = ratio(Column::Pi, ThresholdConvention::HalfWidth, i);
-            assert!((r - 1.0).abs() < 0.15, "{} Hz: ratio {r}", LOW[i]);
+            assert!((r - 1.0).abs() < 0.15, "{f} Hz: ratio {r}");
         }
     }
 
