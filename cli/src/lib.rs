@@ -10,6 +10,11 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
+
+// --- issue 3: reproduce ---
+pub mod reproduce;
+mod reproduce_plots;
+// --- end issue 3 ---
 use clap::{Parser, Subcommand};
 use hil_daemon::experiment::{Experiment, DEFAULT_EXPERIMENT};
 use hil_daemon::summary::RunSummary;
@@ -65,6 +70,21 @@ enum Cmd {
     },
     /// Print the built-in default experiment.
     DefaultExperiment,
+    // --- issue 3: reproduce ---
+    /// Run the papers' experiments in lockstep and write the comparison table (Markdown,
+    /// CSV) and traces.
+    Reproduce {
+        /// Output directory.
+        #[arg(long, default_value = "reproduce")]
+        out: PathBuf,
+        /// Only this section (table-3-1, table-5-1, chen, bounds).
+        #[arg(long)]
+        only: Option<String>,
+        /// Reduced frequency sets (a few seconds).
+        #[arg(long)]
+        quick: bool,
+    },
+    // --- end issue 3 ---
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -100,6 +120,16 @@ pub fn main() -> ! {
 
 fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
     match cmd {
+        // --- issue 3: reproduce ---
+        Cmd::Reproduce { out, only, quick } => {
+            let report = reproduce::reproduce(&out, only.as_deref(), quick)?;
+            print!("{}", reproduce::markdown(&report.rows));
+            for f in &report.files {
+                eprintln!("wrote {}", f.display());
+            }
+            Ok(0)
+        }
+        // --- end issue 3 ---
         Cmd::Run { experiment, json } => {
             let text = read(&experiment)?;
             Experiment::parse(&text, &experiment.display().to_string())?;

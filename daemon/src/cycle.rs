@@ -6,7 +6,7 @@
 //! atomics and one telemetry record per cycle (an [`Observer`]).
 use core::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-use hil_control::metrics::{Metrics, MetricsAccumulator};
+use hil_control::metrics::{Metrics, MetricsAccumulator, SettlingTracker};
 use hil_control::CycleInput;
 use hil_exchange::DaemonPort;
 use shm_schema::*;
@@ -138,6 +138,13 @@ pub struct RunOutcome {
     pub metrics: Metrics,
     /// Evaluation window start, s.
     pub eval_start_s: f64,
+    /// max |u| over the whole run (the window's is in `metrics`).
+    pub peak_abs_u_run: f64,
+    /// `[evaluation] settling_band`, if set.
+    pub settling_band: Option<f64>,
+    /// Time after which |e| stayed within the band to the end of the run; `None` if no
+    /// band was set or the last sample was outside it.
+    pub settling_time_s: Option<f64>,
     /// The timing histograms.
     pub timing: Timing,
     /// Cycles from the first missed sample of an outage still open at the end of the run to
@@ -206,6 +213,9 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         io_source: String::new(),
         metrics: Metrics::default(),
         eval_start_s: exp.eval_start as f64 * ts,
+        peak_abs_u_run: 0.0,
+        settling_band: f.evaluation.settling_band,
+        settling_time_s: None,
         timing: Timing::new(),
         cycles_to_safe: None,
     };
@@ -253,6 +263,7 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     }
 
     let mut acc = MetricsAccumulator::default();
+    let mut settling = f.evaluation.settling_band.map(SettlingTracker::new);
     let mut u_prev = safe;
     let mut consecutive_missed: u32 = 0;
     let mut outage_start: Option<u64> = None;
@@ -360,6 +371,11 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
                 outage_safe_at = None;
                 out.timing.exchange.record(t_rx - t_req);
                 let y = up.inputs[0];
+                // A second input channel is the output velocity (the simulator's true
+                // plant velocity); controllers that estimate it ignore the offer.
+                if up.n_inputs >= 2 {
+                    prep.controller.velocity(up.inputs[1]);
+                }
                 let raw = prep.controller.step(&CycleInput {
                     t,
                     r: rs.r,
@@ -421,6 +437,11 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
 
         // --- bookkeeping (atomics and a preallocated record only)
         let e = rs.r - y;
+        out.peak_abs_u_run = out.peak_abs_u_run.max(u.abs());
+        if let Some(st) = &mut settling {
+            // A missed sample (y = NaN) counts as outside the band.
+            st.push(t, ts, e);
+        }
         if sample.is_some() && k >= exp.eval_start {
             acc.push(e, u);
             if let Some(limit) = f.limits.abort_error {
@@ -476,5 +497,6 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
         out.cycles_to_safe = Some(outage_safe_at.unwrap_or(k).saturating_sub(s));
     }
     out.metrics = acc.finish();
+    out.settling_time_s = settling.and_then(|s| s.settling_time());
     out
 }

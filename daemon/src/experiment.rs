@@ -72,8 +72,8 @@ pub struct ExperimentFile {
     pub controller: ControllerSpec,
 }
 
-/// `[evaluation]`: the window of the tracking metrics. One of the two, or neither (the
-/// whole run).
+/// `[evaluation]`: the window of the tracking metrics (`skip_s` or `last_periods`, or
+/// neither: the whole run) and an optional settling band.
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvaluationFile {
@@ -81,6 +81,9 @@ pub struct EvaluationFile {
     pub skip_s: Option<f64>,
     /// Evaluate over the last N periods of the reference's fundamental.
     pub last_periods: Option<f64>,
+    /// Report the time after which |e| stays within this band (output units, from the
+    /// start of the run, not only the window).
+    pub settling_band: Option<f64>,
 }
 
 /// `[limits]`.
@@ -224,6 +227,14 @@ impl Experiment {
         file.controller
             .build(ts)
             .map_err(|e| bad(&e.field, e.reason.clone()))?;
+        if let Some(b) = file.evaluation.settling_band {
+            if !(b.is_finite() && b > 0.0) {
+                return Err(bad(
+                    "evaluation.settling_band",
+                    format!("must be positive, got {b}"),
+                ));
+            }
+        }
         let eval_start = match (file.evaluation.skip_s, file.evaluation.last_periods) {
             (Some(_), Some(_)) => {
                 return Err(bad(

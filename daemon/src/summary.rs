@@ -23,6 +23,13 @@ pub struct Tracking {
     pub rms_error: f64,
     /// max |u| in the window.
     pub peak_abs_u: f64,
+    /// max |u| over the whole run.
+    pub peak_abs_u_run: f64,
+    /// `[evaluation] settling_band`, output units.
+    pub settling_band: Option<f64>,
+    /// Time after which |e| stayed within the band to the end, s; `None` without a band or
+    /// if the run ended outside it.
+    pub settling_time_s: Option<f64>,
 }
 
 /// Everything a run is summarised by.
@@ -126,6 +133,9 @@ impl RunSummary {
                 mean_abs_error: m.mean_abs_error,
                 rms_error: m.rms_error,
                 peak_abs_u: m.peak_abs_u,
+                peak_abs_u_run: outcome.peak_abs_u_run,
+                settling_band: outcome.settling_band,
+                settling_time_s: outcome.settling_time_s,
             },
             timing: outcome.timing.summary(),
             realtime: rt,
@@ -165,7 +175,7 @@ impl RunSummary {
         format!(
             "experiment {name} ({mode:?}, {rate} Hz, {done}/{planned} cycles) against {src}: {end}\n\
              tracking over t >= {ws:.4} s ({n} samples): max |e| = {max:.6}, mean |e| = {mean:.6}, \
-             RMS e = {rms:.6}, peak |u| = {pu:.4}\n\
+             RMS e = {rms:.6}, peak |u| = {pu:.4} (whole run {pur:.4}){settle}\n\
              missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
              telemetry dropped {td}\n{table}",
             name = self.experiment,
@@ -180,6 +190,12 @@ impl RunSummary {
             mean = t.mean_abs_error,
             rms = t.rms_error,
             pu = t.peak_abs_u,
+            pur = t.peak_abs_u_run,
+            settle = match (t.settling_band, t.settling_time_s) {
+                (Some(b), Some(s)) => format!(", settled into ±{b} at {s:.6} s"),
+                (Some(b), None) => format!(", not settled into ±{b}"),
+                _ => String::new(),
+            },
             missed = self.missed_samples,
             over = self.overruns,
             late = self.late_replies,

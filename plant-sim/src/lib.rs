@@ -106,9 +106,16 @@ impl IoHandler for Simulator {
                 if seq != self.next_actuation {
                     self.sticky_status |= STATUS_SEQUENCE_GAP;
                 }
-                let y = self.plant.as_mut().map(|p| p.measure()).unwrap_or(0.0);
                 let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
-                up.set_inputs(&[y]);
+                if let Some(p) = self.plant.as_mut() {
+                    let y = p.measure();
+                    // Channel 1: the true plant velocity, for controllers configured to
+                    // use it instead of estimating it (simulation only).
+                    match p.true_velocity() {
+                        Some(v) => up.set_inputs(&[y, v]),
+                        None => up.set_inputs(&[y]),
+                    }
+                }
                 Some(up)
             }
             DOWNLINK_ACTUATE => {

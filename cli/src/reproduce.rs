@@ -1,0 +1,242 @@
+//! `hil reproduce`: runs the papers' experiments and writes the comparison.
+//!
+//! Each closed-loop case is an ordinary experiment file and simulator configuration
+//! (from [`hil_control::reproduce::cases`]) run by the daemon's own cycle
+//! ([`hil_daemon::cycle::run`], lockstep) against the simulator's own I/O handler through
+//! the in-process [`Loopback`] port: the code path of `hil run` minus the iceoryx2
+//! transport. Computed sections (bounds) call the library directly.
+//!
+//! Writes `<out>/reproduce.md` (Markdown table), `<out>/reproduce.csv` (the same rows),
+//! and, for the cases marked for plotting, `<out>/traces/<case>.csv` with the decimated
+//! tracking trace.
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{bail, Context, Result};
+use hil_control::reproduce::cases::{sections, Case, Metric, Row, SectionKind};
+use hil_daemon::cycle::{run, EndReason, Monotonic, Observer, RunControl, RunOutcome};
+use hil_daemon::experiment::Experiment;
+use hil_exchange::Loopback;
+use hil_plant_sim::{SimConfig, Simulator};
+use shm_schema::Telemetry;
+
+/// Points kept per plotted trace.
+const TRACE_POINTS: usize = 4000;
+
+/// What a reproduction wrote.
+#[derive(Debug)]
+pub struct Report {
+    /// Every compared number.
+    pub rows: Vec<Row>,
+    /// Files written.
+    pub files: Vec<PathBuf>,
+}
+
+/// A decimated trace, preallocated so the cycle never reallocates.
+pub struct Trace {
+    every: u64,
+    /// Time, s.
+    pub t: Vec<f64>,
+    /// Reference.
+    pub r: Vec<f64>,
+    /// Measured output.
+    pub y: Vec<f64>,
+    /// Error `r − y`.
+    pub e: Vec<f64>,
+    /// Command.
+    pub u: Vec<f64>,
+}
+
+impl Trace {
+    fn new(cycles: u64) -> Self {
+        let every = (cycles / TRACE_POINTS as u64).max(1);
+        let cap = (cycles / every + 1) as usize;
+        Self {
+            every,
+            t: Vec::with_capacity(cap),
+            r: Vec::with_capacity(cap),
+            y: Vec::with_capacity(cap),
+            e: Vec::with_capacity(cap),
+            u: Vec::with_capacity(cap),
+        }
+    }
+}
+
+impl Observer for Trace {
+    #[inline]
+    fn record(&mut self, rec: &Telemetry) {
+        if rec.header.seq.is_multiple_of(self.every) && self.t.len() < self.t.capacity() {
+            self.t.push(rec.t);
+            self.r.push(rec.r);
+            self.y.push(rec.y);
+            self.e.push(rec.e);
+            self.u.push(rec.u);
+        }
+    }
+}
+
+/// Runs one case through the daemon's cycle against an in-process simulator.
+pub fn run_case(case: &Case) -> Result<(RunOutcome, Trace)> {
+    let exp = Experiment::parse(&case.experiment, &case.name)
+        .with_context(|| format!("{}: experiment", case.name))?;
+    let sim = SimConfig::parse(&case.simulator, &case.name)
+        .with_context(|| format!("{}: simulator", case.name))?;
+    let mut port = Loopback::new(Simulator::new(sim), hil_rt::monotonic_ns);
+    let mut prep = exp.prepare()?;
+    let mut trace = Trace::new(if case.plot { exp.cycles } else { 0 });
+    let ctl = RunControl::default();
+    let shutdown = AtomicBool::new(false);
+    let out = run(
+        &mut port, &mut prep, &mut trace, &ctl, &shutdown, &Monotonic,
+    );
+    if out.end != EndReason::Completed {
+        bail!("{}: run ended with {:?}", case.name, out.end);
+    }
+    Ok((out, trace))
+}
+
+fn value(metric: Metric, out: &RunOutcome) -> f64 {
+    match metric {
+        Metric::MaxAbsError => out.metrics.max_abs_error,
+        Metric::MaxAbsErrorPercent(a) => 100.0 * out.metrics.max_abs_error / a,
+        Metric::PeakAbsURun => out.peak_abs_u_run,
+        Metric::SettlingTime => out.settling_time_s.unwrap_or(f64::NAN),
+    }
+}
+
+/// Runs the sections (all, or the one named `only`), `quick` for the reduced sets, and
+/// writes the files into `out`.
+pub fn reproduce(out: &Path, only: Option<&str>, quick: bool) -> Result<Report> {
+    let all = sections();
+    if let Some(name) = only {
+        if !all.iter().any(|s| s.name == name) {
+            let names: Vec<_> = all.iter().map(|s| s.name).collect();
+            bail!(
+                "--only {name}: no such section (have: {})",
+                names.join(", ")
+            );
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut rows = Vec::new();
+    let mut files = Vec::new();
+    for section in all.iter().filter(|s| only.is_none_or(|n| n == s.name)) {
+        eprintln!("== {}", section.title);
+        match section.kind {
+            SectionKind::Computed(f) => rows.extend(f()),
+            SectionKind::Experiments(f) => {
+                for case in f(quick) {
+                    let started = std::time::Instant::now();
+                    let (outcome, trace) = run_case(&case)?;
+                    for q in &case.quantities {
+                        rows.push(Row {
+                            experiment: case.name.clone(),
+                            quantity: q.label.into(),
+                            paper: q.paper,
+                            ours: value(q.metric, &outcome),
+                            note: q.note.clone(),
+                        });
+                    }
+                    eprintln!(
+                        "   {:<44} max|e| {:.4e}  ({:.1} s)",
+                        case.name,
+                        outcome.metrics.max_abs_error,
+                        started.elapsed().as_secs_f64()
+                    );
+                    if case.plot {
+                        files.extend(write_trace(out, &case, &trace)?);
+                    }
+                }
+            }
+        }
+    }
+    let md = out.join("reproduce.md");
+    std::fs::write(&md, markdown(&rows))?;
+    let csv = out.join("reproduce.csv");
+    std::fs::write(&csv, csv_text(&rows))?;
+    files.insert(0, csv);
+    files.insert(0, md);
+    Ok(Report { rows, files })
+}
+
+fn write_trace(out: &Path, case: &Case, trace: &Trace) -> Result<Vec<PathBuf>> {
+    let dir = out.join("traces");
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("{}.csv", case.stem));
+    let mut text = format!(
+        "t_s,r_{u},y_{u},e_{u},u\n",
+        u = if case.unit == "µm" { "um" } else { case.unit }
+    );
+    for i in 0..trace.t.len() {
+        let _ = writeln!(
+            text,
+            "{},{},{},{},{}",
+            trace.t[i], trace.r[i], trace.y[i], trace.e[i], trace.u[i]
+        );
+    }
+    std::fs::write(&path, text)?;
+    let mut files = vec![path];
+    files.extend(crate::reproduce_plots::plot(&dir, case, trace)?);
+    Ok(files)
+}
+
+fn num(x: f64) -> String {
+    if x.is_nan() {
+        "—".into()
+    } else if x != 0.0 && (x.abs() < 1e-3 || x.abs() >= 1e5) {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+fn cell(s: &str) -> String {
+    s.replace('|', "\\|")
+}
+
+/// The Markdown table.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| experiment | quantity | paper | ours | ratio | note |\n|---|---|---:|---:|---:|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} |",
+            cell(&r.experiment),
+            cell(&r.quantity),
+            num(r.paper),
+            num(r.ours),
+            num(r.ratio()),
+            cell(&r.note)
+        );
+    }
+    s
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+/// The same rows as CSV.
+pub fn csv_text(rows: &[Row]) -> String {
+    let mut s = String::from("experiment,quantity,paper,ours,ratio,note\n");
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{}",
+            csv_field(&r.experiment),
+            csv_field(&r.quantity),
+            r.paper,
+            r.ours,
+            r.ratio(),
+            csv_field(&r.note)
+        );
+    }
+    s
+}
