@@ -5,7 +5,13 @@ use hil_cli::reproduce::reproduce;
 fn reduced_reproduce_writes_the_table_and_matches_table_3_1() {
     let dir = std::env::temp_dir().join(format!("hil-reproduce-{}", std::process::id()));
     let report = reproduce(&dir, Some("table-3-1"), true).unwrap();
-    for f in ["reproduce.md", "reproduce.csv", "traces/table-3-1-50hz.csv"] {
+    for f in [
+        "reproduce.md",
+        "reproduce.csv",
+        "traces/table-3-1-50hz.csv",
+        "traces/table-3-1-50hz-tracking.png",
+        "traces/table-3-1-50hz-error.svg",
+    ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
     assert_eq!(report.rows.len(), 3);

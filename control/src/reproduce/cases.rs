@@ -279,7 +279,11 @@ fn chen(_quick: bool) -> Vec<Case> {
                 label: "settling into 1 % (s)",
                 metric: Metric::SettlingTime,
                 paper: 0.003,
-                note: "claimed < 3 ms".into(),
+                note: if cosine {
+                    "claimed < 3 ms".into()
+                } else {
+                    "claimed < 3 ms; ours is the last exit from the band: at 1.014 % it leaves it every period".into()
+                },
             },
         ];
         quantities.insert(
