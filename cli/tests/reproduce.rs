@@ -34,3 +34,35 @@ fn reduced_reproduce_writes_the_table_and_matches_table_3_1() {
     assert!(reproduce(&dir, Some("no-such"), true).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The simulator's velocity channel reaches the SMC through the daemon's cycle, and the
+/// settling band is reported.
+#[test]
+fn velocity_channel_and_settling_band_through_the_daemon_cycle() {
+    use hil_cli::reproduce::run_case;
+    use hil_control::reproduce::cases::Case;
+    let case = |velocity: &str| Case {
+        name: format!("smc-{velocity}"),
+        stem: String::new(),
+        experiment: format!(
+            "name = \"smc\"\nmode = \"lockstep\"\nrate_hz = 200000.0\nduration_s = 0.1\n\
+             [evaluation]\nlast_periods = 2.0\nsettling_band = 1.0\n\
+             [limits]\noutput_min = -20.0\noutput_max = 20.0\n\
+             [reference]\nkind = \"sine\"\namplitude = 25.0\nfrequency = 50.0\noffset = 10.0\n\
+             [controller]\nkind = \"smc\"\nvelocity = \"{velocity}\"\n"
+        ),
+        simulator: "[plant]\nkind = \"nano-op65\"\nweight_perturbation = 0.15\n".into(),
+        quantities: Vec::new(),
+        plot: false,
+        unit: "µm",
+    };
+    let (plant, _) = run_case(&case("plant")).unwrap();
+    let (observer, _) = run_case(&case("observer")).unwrap();
+    let (p, o) = (plant.metrics.max_abs_error, observer.metrics.max_abs_error);
+    println!("max |e|: true velocity {p:.4} µm, observer {o:.4} µm");
+    assert!(p < 0.3 && p < o, "{p} {o}");
+    assert_eq!(plant.settling_band, Some(1.0));
+    let t = plant.settling_time_s.expect("settles into ±1 µm");
+    assert!(t > 0.0 && t < 0.05, "{t}");
+    assert!(plant.peak_abs_u_run >= plant.metrics.peak_abs_u);
+}
