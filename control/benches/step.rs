@@ -69,24 +69,23 @@ fn main() {
         "{:<46} {:>9} {:>10} {:>10}",
         "controller", "ns/step", "x DiscSs", "x PI-op"
     );
-    for text in [
-        "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0",
-        "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"",
-        "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"\noutput_min = -10.0\noutput_max = 10.0\nslew_limit = 1e5",
-        "kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]",
-        "kind = \"h-infinity\"",
-        "kind = \"pid\"",
-        "kind = \"pid\"\ninverse = \"nano-op65\"",
-        "kind = \"smc\"",
-        "kind = \"smc\"\ninverse = \"none\"",
-        "kind = \"chen-add\"",
+    for (label, text) in [
+        ("pi-ff", "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0"),
+        ("pi-ff + inverse", "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\""),
+        ("pi-ff + inverse + limits", "kind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ninverse = \"nano-op65\"\noutput_min = -10.0\noutput_max = 10.0\nslew_limit = 1e5"),
+        ("linear (PI as a TF)", "kind = \"linear\"\nnum = [3.0, 50.0]\nden = [1.0, 0.0]"),
+        ("h-infinity + inverse", "kind = \"h-infinity\""),
+        ("pid", "kind = \"pid\""),
+        ("pid + inverse", "kind = \"pid\"\ninverse = \"nano-op65\""),
+        ("smc + inverse (observer)", "kind = \"smc\""),
+        ("smc, no inverse", "kind = \"smc\"\ninverse = \"none\""),
+        ("chen-add", "kind = \"chen-add\""),
     ] {
         let spec: ControllerSpec = toml::from_str(text).unwrap();
         let mut c = spec.build(TS).unwrap();
         let ns = time(|k| c.step(black_box(&inp[k])));
         println!(
-            "{:<46} {ns:9.1} {:10.2} {:10.2}",
-            text.replace('\n', " "),
+            "{label:<46} {ns:9.1} {:10.2} {:10.2}",
             ns / anchor_ss,
             ns / anchor_pi
         );
