@@ -60,7 +60,9 @@ fn velocity_channel_and_settling_band_through_the_daemon_cycle() {
     let (observer, _) = run_case(&case("observer")).unwrap();
     let (p, o) = (plant.metrics.max_abs_error, observer.metrics.max_abs_error);
     println!("max |e|: true velocity {p:.4} µm, observer {o:.4} µm");
-    assert!(p < 0.3 && p < o, "{p} {o}");
+    assert!(p < 0.3 && o < 0.3, "{p} {o}");
+    // The channel reached the controller: the two runs differ.
+    assert_ne!(p, o);
     assert_eq!(plant.settling_band, Some(1.0));
     let t = plant.settling_time_s.expect("settles into ±1 µm");
     assert!(t > 0.0 && t < 0.05, "{t}");

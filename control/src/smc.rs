@@ -11,8 +11,9 @@
 //!
 //! Only the position is measured (section 4.6), so `ẏ` comes from a linear observer of
 //! the nominal linear dynamics driven by `u_d` (the inverse makes the hysteresis output
-//! ≈ `u_d`): a discrete current estimator, exact ZOH model, both error poles at
-//! `exp(−p T)` for the configured `observer_pole` p (rad/s). With
+//! ≈ `u_d`), with the remaining input disturbance as a third state: a discrete current
+//! estimator, exact ZOH model, all error poles at `exp(−p T)` for the configured
+//! `observer_pole` p (rad/s). With
 //! [`VelocitySource::Plant`] the controller instead uses the velocity offered each cycle
 //! through [`Controller::velocity`] (the simulator's true plant velocity, sent as a second
 //! input channel); on a cycle without one it falls back to the observer, which always runs,
@@ -129,42 +130,46 @@ impl SmcParams {
     }
 }
 
-/// A discrete current estimator of `(x, ẋ)` for `ẍ = −a1 ẋ − a0 x + a0 u`.
+/// A discrete current estimator of `(x, ẋ)` for `ẍ = −a1 ẋ − a0 x + a0 (u + d)`, with
+/// the input-side disturbance `d` (mostly the inversion error) estimated as a third,
+/// slowly varying state (`ḋ = 0`): without it, `d` of a few µm would bias `ẋ`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VelocityObserver {
-    ad: [[f64; 2]; 2],
-    bd: [f64; 2],
-    l: [f64; 2],
-    x: [f64; 2],
+    ad: [[f64; 3]; 3],
+    bd: [f64; 3],
+    l: [f64; 3],
+    x: [f64; 3],
 }
 
 impl VelocityObserver {
-    /// Exact ZOH model at `ts`, both estimation-error poles at `exp(−pole·ts)`.
+    /// Exact ZOH model at `ts`, the three estimation-error poles at `exp(−pole·ts)`.
     pub fn new(a0: f64, a1: f64, pole: f64, ts: f64) -> Result<Self, ParamError> {
-        use nalgebra::{Matrix2, Matrix3, RowVector2, Vector2};
-        let mut m = Matrix3::zeros();
+        use nalgebra::{Matrix3, Matrix4, RowVector3, Vector3};
+        // States (x, ẋ, d), input u.
+        let mut m = Matrix4::zeros();
         m[(0, 1)] = ts;
         m[(1, 0)] = -a0 * ts;
         m[(1, 1)] = -a1 * ts;
         m[(1, 2)] = a0 * ts;
+        m[(1, 3)] = a0 * ts;
         let e = m.exp();
-        let ad = Matrix2::new(e[(0, 0)], e[(0, 1)], e[(1, 0)], e[(1, 1)]);
-        let bd = [e[(0, 2)], e[(1, 2)]];
+        let ad = e.fixed_view::<3, 3>(0, 0).into_owned();
+        let bd = [e[(0, 3)], e[(1, 3)], e[(2, 3)]];
         // Error dynamics (I − L C) Ad: Ackermann on the pair (Ad, C Ad).
-        let c = RowVector2::new(1.0, 0.0) * ad;
-        let obs = Matrix2::from_rows(&[c, c * ad]);
+        let c = RowVector3::new(1.0, 0.0, 0.0) * ad;
+        let obs = Matrix3::from_rows(&[c, c * ad, c * ad * ad]);
         let zp = (-pole * ts).exp();
-        let phi = ad * ad - ad * (2.0 * zp) + Matrix2::identity() * (zp * zp);
+        let id = Matrix3::identity();
+        let phi = (ad - id * zp) * (ad - id * zp) * (ad - id * zp);
         let l = obs
             .try_inverse()
-            .map(|oi| phi * oi * Vector2::new(0.0, 1.0))
+            .map(|oi| phi * oi * Vector3::new(0.0, 0.0, 1.0))
             .ok_or_else(|| ParamError::new("observer_pole", "model is not observable"))?;
-        let ad = [[ad[(0, 0)], ad[(0, 1)]], [ad[(1, 0)], ad[(1, 1)]]];
         let out = Self {
-            ad,
+            ad: std::array::from_fn(|i| std::array::from_fn(|j| ad[(i, j)])),
             bd,
-            l: [l[0], l[1]],
-            x: [0.0; 2],
+            l: [l[0], l[1], l[2]],
+            x: [0.0; 3],
         };
         for v in out.ad.iter().flatten().chain(&out.bd).chain(&out.l) {
             finite("observer_pole", *v)?;
@@ -176,22 +181,32 @@ impl VelocityObserver {
     /// returns the estimate `(x, ẋ)`.
     #[inline]
     pub fn update(&mut self, u_prev: f64, y: f64) -> [f64; 2] {
-        let a = &self.ad;
-        let p0 = a[0][0] * self.x[0] + a[0][1] * self.x[1] + self.bd[0] * u_prev;
-        let p1 = a[1][0] * self.x[0] + a[1][1] * self.x[1] + self.bd[1] * u_prev;
-        let innov = y - p0;
-        self.x = [p0 + self.l[0] * innov, p1 + self.l[1] * innov];
-        self.x
+        let mut p = [0.0; 3];
+        for (i, pi) in p.iter_mut().enumerate() {
+            let row = &self.ad[i];
+            *pi =
+                row[0] * self.x[0] + row[1] * self.x[1] + row[2] * self.x[2] + self.bd[i] * u_prev;
+        }
+        let innov = y - p[0];
+        for (i, xi) in self.x.iter_mut().enumerate() {
+            *xi = p[i] + self.l[i] * innov;
+        }
+        [self.x[0], self.x[1]]
     }
 
-    /// Sets the estimate (e.g. to a known rest position).
+    /// Sets the `(x, ẋ)` estimate and zeroes the disturbance estimate.
     pub fn set(&mut self, x: [f64; 2]) {
-        self.x = x;
+        self.x = [x[0], x[1], 0.0];
     }
 
-    /// The current estimate.
+    /// The current `(x, ẋ)` estimate.
     pub fn estimate(&self) -> [f64; 2] {
-        self.x
+        [self.x[0], self.x[1]]
+    }
+
+    /// The current estimate of the input disturbance `d`.
+    pub fn disturbance(&self) -> f64 {
+        self.x[2]
     }
 }
 
@@ -379,8 +394,9 @@ mod tests {
         let ts = 5e-6;
         let (a0, a1) = (crate::plant::NANO_OP65_A0, crate::plant::NANO_OP65_A1);
         let mut obs = VelocityObserver::new(a0, a1, 5.0 * a0.sqrt(), ts).unwrap();
-        // Truth: the same ZOH model, started elsewhere, driven by a sine.
-        let mut x = [3.0, -1e4];
+        // Truth: the same ZOH model with a constant input disturbance d = 2, started
+        // elsewhere, driven by a sine.
+        let mut x = [3.0, -1e4, 2.0];
         let mut worst_late: f64 = 0.0;
         let mut u_prev = 0.0;
         for k in 0..20_000 {
@@ -390,12 +406,16 @@ mod tests {
                 worst_late = worst_late.max((est[1] - x[1]).abs());
             }
             let (ad, bd) = (obs.ad, obs.bd);
-            x = [
-                ad[0][0] * x[0] + ad[0][1] * x[1] + bd[0] * u,
-                ad[1][0] * x[0] + ad[1][1] * x[1] + bd[1] * u,
-            ];
+            x = std::array::from_fn(|i| {
+                ad[i][0] * x[0] + ad[i][1] * x[1] + ad[i][2] * x[2] + bd[i] * u
+            });
             u_prev = u;
         }
+        assert!(
+            (obs.disturbance() - 2.0).abs() < 1e-6,
+            "{}",
+            obs.disturbance()
+        );
         assert!(worst_late < 1e-6, "{worst_late}");
     }
 
@@ -450,7 +470,7 @@ mod tests {
         let (obs, _) = closed_loop(VelocitySource::Observer, 50.0);
         let (plant, fallbacks) = closed_loop(VelocitySource::Plant, 50.0);
         println!("50 Hz, 25 µm: max |e| observer {obs:.4} µm, true velocity {plant:.4} µm");
-        assert!(obs < 1.0 && plant < 0.3, "{obs} {plant}");
+        assert!(obs < 0.3 && plant < 0.3, "{obs} {plant}");
         assert_eq!(fallbacks, 0);
     }
 
