@@ -1,7 +1,7 @@
 //! The `hil reproduce` case list: every published number we check, as an experiment file
 //! and a simulator configuration (run by the daemon's own cycle against the simulator,
 //! in lockstep) or as a directly computed row. The list is a plain `Vec<Section>` so more
-//! sections (e.g. Hwang et al.'s Table I) can be appended.
+//! sections can be appended.
 
 use crate::hysteresis::ThresholdConvention;
 
@@ -107,6 +107,11 @@ pub fn sections() -> Vec<Section> {
             name: "chen",
             title: "Chen et al. section IV (ADD controller on the Bouc–Wen bimorph)",
             kind: SectionKind::Experiments(chen),
+        },
+        Section {
+            name: "hwang-table-1",
+            title: "Hwang, Jan & Chen Table I (P-246.70 model, 36 µm sine, 1250 Hz)",
+            kind: SectionKind::Computed(hwang_table_1),
         },
         Section {
             name: "bounds",
@@ -398,5 +403,37 @@ mod tests {
                 }
             }
         }
+    }
+}
+
+// Computed directly rather than through the daemon: the paper's open-loop "error" is
+// u − y and its rows use model internals (branch switching), which an experiment file
+// does not expose. `hil run` with plant-sim/presets/p246.toml runs the same controllers.
+fn hwang_table_1() -> Vec<Row> {
+    let row = |experiment: String, paper: f64, ours: f64, note: String| Row {
+        experiment,
+        quantity: "max |e| (µm)".into(),
+        paper,
+        ours,
+        note,
+    };
+    match crate::hwang::table_1() {
+        Ok(rows) => rows
+            .into_iter()
+            .map(|r| {
+                row(
+                    format!("Hwang Table I {} @ {} Hz", r.case, r.frequency_hz),
+                    r.paper_um,
+                    r.ours_um.unwrap_or(f64::NAN),
+                    r.note,
+                )
+            })
+            .collect(),
+        Err(e) => vec![row(
+            "Hwang Table I".into(),
+            f64::NAN,
+            f64::NAN,
+            format!("not run: {e}"),
+        )],
     }
 }
