@@ -1,0 +1,3 @@
+fn main() {
+    hil_jitter::app::main();
+}

@@ -1,0 +1,365 @@
+//! `hil-jitter report`: reads latency distributions from the files piezo-hil and
+//! cyclictest write, and prints them side by side.
+//!
+//! Accepted inputs, recognised by content (not name): an HdrHistogram `.hgrm`
+//! percentile distribution (µs, as the daemon and `timer` write it), a cyclictest `-h`
+//! histogram (cyclictest's stdout, the daemon's `.cyclictest` files, `timer`'s), a
+//! daemon `summary.json` or a `timer` JSON record, or a daemon run directory.
+
+use std::path::{Path, PathBuf};
+
+use hil_rt::hist::{parse_cyclictest, parse_hgrm, HistError};
+use hil_rt::{LatencyHistogram, Percentiles};
+
+/// One distribution to report.
+#[derive(Debug, Clone)]
+pub struct Dist {
+    /// Column title.
+    pub label: String,
+    /// Where it came from.
+    pub source: PathBuf,
+    /// Summary as the file states it, ns.
+    pub percentiles: Percentiles,
+    /// The samples, when the file carries the distribution (not just a summary): rebuilt
+    /// from 1 µs buckets (cyclictest) or from the percentile lines (`.hgrm`).
+    pub hist: Option<LatencyHistogram>,
+}
+
+/// Why an input could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Reading failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// A histogram file that does not parse.
+    #[error("{path}: {source}")]
+    Parse {
+        /// File.
+        path: PathBuf,
+        /// Parser's message (with line number).
+        source: HistError,
+    },
+    /// JSON that is neither a daemon summary nor a `timer` record.
+    #[error("{path}: {detail}")]
+    Json {
+        /// File.
+        path: PathBuf,
+        /// What is missing.
+        detail: String,
+    },
+    /// Nothing recognisable.
+    #[error(
+        "{path}: not an .hgrm distribution, a cyclictest -h histogram, a summary.json or a run \
+         directory (cyclictest must be run with -h N to print a histogram)"
+    )]
+    Unknown {
+        /// File.
+        path: PathBuf,
+    },
+}
+
+fn read(path: &Path) -> Result<String, ReportError> {
+    std::fs::read_to_string(path).map_err(|source| ReportError::Io {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+fn default_label(path: &Path) -> String {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string());
+    match path.parent().and_then(|p| p.file_name()) {
+        Some(parent) => format!("{}/{name}", parent.to_string_lossy()),
+        None => name,
+    }
+}
+
+/// Loads `path`; for a run directory or a daemon summary, `metric` picks the interval
+/// (`wake_latency`, `exchange`, `compute`, `sample_to_actuation`, `period`).
+pub fn load(path: &Path, metric: &str) -> Result<Vec<Dist>, ReportError> {
+    if path.is_dir() {
+        let hgrm = path.join(format!("{metric}.hgrm"));
+        if hgrm.is_file() {
+            return load(&hgrm, metric);
+        }
+        let summary = path.join("summary.json");
+        if summary.is_file() {
+            return load(&summary, metric);
+        }
+        return Err(ReportError::Unknown {
+            path: path.to_owned(),
+        });
+    }
+    let text = read(path)?;
+    let label = default_label(path);
+    let trimmed = text.trim_start();
+    if trimmed.starts_with('{') {
+        return load_json(path, &text, metric, label);
+    }
+    if text.contains("# Histogram") {
+        let h = parse_cyclictest(&text).map_err(|source| ReportError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
+        let many = h.threads.len() > 1;
+        return Ok(h
+            .threads
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let mut hist = LatencyHistogram::new();
+                for (us, &c) in t.buckets.iter().enumerate() {
+                    if c > 0 {
+                        hist.record_n(us as u64 * 1000, c);
+                    }
+                }
+                if t.overflows > 0 {
+                    hist.record_n(t.max_us * 1000, t.overflows);
+                }
+                Dist {
+                    label: if many {
+                        format!("{label}#T{i}")
+                    } else {
+                        label.clone()
+                    },
+                    source: path.to_owned(),
+                    percentiles: t.percentiles(),
+                    hist: Some(hist),
+                }
+            })
+            .collect());
+    }
+    if text.lines().any(|l| l.trim_start().starts_with("Value")) || text.contains("#[Mean") {
+        let d = parse_hgrm(&text, 1000.0).map_err(|source| ReportError::Parse {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut hist = LatencyHistogram::new();
+        let mut below = 0u64;
+        for l in &d.lines {
+            let n = l.total_count.saturating_sub(below);
+            if n > 0 {
+                hist.record_n((l.value * d.unit_ns).round() as u64, n);
+            }
+            below = below.max(l.total_count);
+        }
+        return Ok(vec![Dist {
+            label,
+            source: path.to_owned(),
+            percentiles: d.percentiles(),
+            hist: Some(hist),
+        }]);
+    }
+    Err(ReportError::Unknown {
+        path: path.to_owned(),
+    })
+}
+
+fn load_json(
+    path: &Path,
+    text: &str,
+    metric: &str,
+    label: String,
+) -> Result<Vec<Dist>, ReportError> {
+    let bad = |detail: String| ReportError::Json {
+        path: path.to_owned(),
+        detail,
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| bad(format!("not JSON: {e}")))?;
+    let (p, sibling) = if let Some(t) = v.get("timing") {
+        let p = t.get(metric).ok_or_else(|| {
+            bad(format!(
+                "daemon summary without timing.{metric} (metrics: wake_latency, exchange, \
+                 compute, sample_to_actuation, period)"
+            ))
+        })?;
+        (p.clone(), path.with_file_name(format!("{metric}.hgrm")))
+    } else if let Some(p) = v.get("percentiles") {
+        (p.clone(), path.with_extension("hgrm"))
+    } else {
+        return Err(bad(
+            "neither a daemon summary (timing) nor a hil-jitter record (percentiles)".into(),
+        ));
+    };
+    // The distribution beside the summary is better than the summary alone.
+    if sibling.is_file() {
+        let mut d = load(&sibling, metric)?;
+        for x in &mut d {
+            x.label = label.clone();
+        }
+        return Ok(d);
+    }
+    let percentiles: Percentiles =
+        serde_json::from_value(p).map_err(|e| bad(format!("percentiles: {e}")))?;
+    Ok(vec![Dist {
+        label,
+        source: path.to_owned(),
+        percentiles,
+        hist: None,
+    }])
+}
+
+/// The rows of every percentile table: name and accessor.
+pub const ROWS: [(&str, fn(&Percentiles) -> f64); 6] = [
+    ("min", |p| p.min as f64),
+    ("p50", |p| p.p50 as f64),
+    ("p99", |p| p.p99 as f64),
+    ("p99.9", |p| p.p999 as f64),
+    ("p99.99", |p| p.p9999 as f64),
+    ("max", |p| p.max as f64),
+];
+
+/// Percentiles side by side, µs, one column per distribution, with a ratio column
+/// (this ÷ first) after every column but the first.
+pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
+    let width = cols
+        .iter()
+        .map(|(l, _)| l.chars().count())
+        .max()
+        .unwrap_or(0)
+        .clamp(10, 40);
+    let mut s = format!("{:<8}", "(µs)");
+    for (i, (label, _)) in cols.iter().enumerate() {
+        s.push_str(&format!(" {label:>width$}"));
+        if i > 0 {
+            s.push_str(&format!(" {:>7}", "×first"));
+        }
+    }
+    s.push('\n');
+    for (name, get) in ROWS {
+        s.push_str(&format!("{name:<8}"));
+        let first = cols.first().map(|(_, p)| get(p));
+        for (i, (_, p)) in cols.iter().enumerate() {
+            let v = get(p);
+            s.push_str(&format!(" {:>width$.2}", v / 1000.0));
+            if i > 0 {
+                s.push_str(&format!(" {:>7}", ratio(v, first.unwrap_or(0.0))));
+            }
+        }
+        s.push('\n');
+    }
+    s.push_str(&format!("{:<8}", "samples"));
+    for (i, (_, p)) in cols.iter().enumerate() {
+        s.push_str(&format!(" {:>width$}", p.count));
+        if i > 0 {
+            s.push_str(&format!(" {:>7}", ""));
+        }
+    }
+    s.push('\n');
+    if cols.iter().any(|(_, p)| p.saturated > 0) {
+        s.push_str(&format!("{:<8}", "over"));
+        for (i, (_, p)) in cols.iter().enumerate() {
+            s.push_str(&format!(" {:>width$}", p.saturated));
+            if i > 0 {
+                s.push_str(&format!(" {:>7}", ""));
+            }
+        }
+        s.push_str("\n(over: samples beyond the histogram's range, counted at its max)\n");
+    }
+    s
+}
+
+fn ratio(v: f64, first: f64) -> String {
+    if first > 0.0 {
+        format!("{:.2}", v / first)
+    } else {
+        "-".into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hil-jitter-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    fn sample() -> LatencyHistogram {
+        let mut h = LatencyHistogram::new();
+        for us in 1..=200u64 {
+            h.record_n(us * 1000 + 300, 201 - us);
+        }
+        h
+    }
+
+    #[test]
+    fn hgrm_and_cyclictest_of_one_run_agree() {
+        let h = sample();
+        let mut hgrm = Vec::new();
+        h.write_hgrm(&mut hgrm, 1000.0).unwrap();
+        let mut ct = Vec::new();
+        h.write_cyclictest(&mut ct, 1000).unwrap();
+        let a = load(&tmp("a.hgrm", std::str::from_utf8(&hgrm).unwrap()), "x").unwrap();
+        let b = load(&tmp("b.txt", std::str::from_utf8(&ct).unwrap()), "x").unwrap();
+        let (pa, pb) = (a[0].percentiles, b[0].percentiles);
+        assert_eq!(pa.count, h.len());
+        assert_eq!(pb.count, h.len());
+        // cyclictest truncates to whole µs; the .hgrm keeps 3 digits.
+        for (name, get) in ROWS {
+            let (x, y) = (get(&pa), get(&pb));
+            assert!((x - y).abs() <= 1000.0 + 0.002 * x, "{name}: {x} vs {y}");
+        }
+        assert_eq!(a[0].hist.as_ref().unwrap().len(), h.len());
+    }
+
+    #[test]
+    fn daemon_summary_reads_the_chosen_metric() {
+        let p = Percentiles {
+            count: 5,
+            p50: 7000,
+            max: 9000,
+            ..Default::default()
+        };
+        let json = serde_json::json!({ "timing": { "exchange": p } }).to_string();
+        let d = load(&tmp("summary.json", &json), "exchange").unwrap();
+        assert_eq!(d[0].percentiles, p);
+        assert!(d[0].hist.is_none());
+        let err = load(&tmp("summary2.json", &json), "compute").unwrap_err();
+        assert!(err.to_string().contains("timing.compute"), "{err}");
+    }
+
+    #[test]
+    fn unknown_content_is_named() {
+        let err = load(&tmp("junk.txt", "hello\n"), "x").unwrap_err();
+        assert!(err.to_string().contains("junk.txt"), "{err}");
+        assert!(err.to_string().contains("-h"), "{err}");
+    }
+
+    #[test]
+    fn table_has_ratios_against_the_first_column() {
+        let a = Percentiles {
+            count: 1,
+            p50: 10_000,
+            p99: 20_000,
+            max: 40_000,
+            ..Default::default()
+        };
+        let b = Percentiles {
+            p50: 15_000,
+            p99: 10_000,
+            max: 40_000,
+            ..a
+        };
+        let t = side_by_side(&[("timer".into(), a), ("cyclictest".into(), b)]);
+        let p50 = t.lines().find(|l| l.starts_with("p50")).unwrap();
+        assert!(
+            p50.contains("10.00") && p50.contains("15.00") && p50.ends_with("1.50"),
+            "{t}"
+        );
+        let p99 = t.lines().find(|l| l.starts_with("p99 ")).unwrap();
+        assert!(p99.ends_with("0.50"), "{t}");
+    }
+}
