@@ -84,6 +84,11 @@ pub fn main() -> ! {
             argv[0] = "hil-plant-sim".into();
             hil_plant_sim::app::main_from(argv)
         }
+        Some("jitter") => {
+            argv.remove(0);
+            argv[0] = "hil-jitter".into();
+            hil_jitter::app::main_from(argv)
+        }
         _ => {
             let cli = Cli::parse();
             match dispatch(&cli.rig, cli.cmd) {
