@@ -325,6 +325,7 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
                     progress_line("timer", p, e, planned)
                 })?;
                 compare::save(&dir, &pair)?;
+                compare::plot(&dir, &pair)?;
                 let head = format!(
                     "{} on both{}; cyclictest {}\n",
                     describe(&opts),
@@ -435,8 +436,9 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
                 .collect();
             print!("{}", side_by_side(&cols));
             if let Some(stem) = plot {
-                // PLOTS-PENDING
-                let _ = (&stem, &title);
+                for f in crate::plots::write(&stem, &title, &dists)? {
+                    eprintln!("written: {}", f.display());
+                }
             }
             Ok(0)
         }

@@ -87,6 +87,36 @@ pub fn save(dir: &Path, pair: &Pair) -> Result<()> {
     Ok(())
 }
 
+/// Writes `compare-<P>us-histogram.{png,svg}` and `compare-<P>us-percentiles.{png,svg}`.
+pub fn plot(dir: &Path, pair: &Pair) -> Result<Vec<std::path::PathBuf>> {
+    let mut dists = Vec::new();
+    if let Some(t) = pair.cyclictest.histogram.threads.first() {
+        dists.push(crate::report::from_cyclictest(
+            "cyclictest".into(),
+            &dir.join(format!("cyclictest-{}us.txt", pair.period_us)),
+            t,
+        ));
+    }
+    dists.push(crate::report::Dist {
+        label: "hil-jitter timer".into(),
+        source: dir.join(format!("timer-{}us.hgrm", pair.period_us)),
+        percentiles: pair.timer.hist.percentiles(),
+        hist: Some(pair.timer.hist.clone()),
+    });
+    let o = &pair.timer.options;
+    let title = format!(
+        "{} µs period, core {}, SCHED_FIFO {}",
+        pair.period_us,
+        o.cpu.map_or("any".into(), |c| c.to_string()),
+        o.priority.map_or("off".into(), |p| p.to_string())
+    );
+    Ok(crate::plots::write(
+        &dir.join(format!("compare-{}us", pair.period_us)),
+        &title,
+        &dists,
+    )?)
+}
+
 /// Percentiles of a pair, for a summary across periods.
 pub fn summary_row(pair: &Pair) -> (u32, Percentiles, Percentiles) {
     (

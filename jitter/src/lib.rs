@@ -13,5 +13,6 @@ pub mod compare;
 pub mod ipc;
 pub mod live;
 pub mod output;
+pub mod plots;
 pub mod report;
 pub mod timer;

@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use hil_rt::hist::{parse_cyclictest, parse_hgrm, HistError};
+use hil_rt::hist::{parse_cyclictest, parse_hgrm, CyclictestThread, HistError};
 use hil_rt::{LatencyHistogram, Percentiles};
 
 /// One distribution to report.
@@ -114,25 +114,12 @@ pub fn load(path: &Path, metric: &str) -> Result<Vec<Dist>, ReportError> {
             .iter()
             .enumerate()
             .map(|(i, t)| {
-                let mut hist = LatencyHistogram::new();
-                for (us, &c) in t.buckets.iter().enumerate() {
-                    if c > 0 {
-                        hist.record_n(us as u64 * 1000, c);
-                    }
-                }
-                if t.overflows > 0 {
-                    hist.record_n(t.max_us * 1000, t.overflows);
-                }
-                Dist {
-                    label: if many {
-                        format!("{label}#T{i}")
-                    } else {
-                        label.clone()
-                    },
-                    source: path.to_owned(),
-                    percentiles: t.percentiles(),
-                    hist: Some(hist),
-                }
+                let l = if many {
+                    format!("{label}#T{i}")
+                } else {
+                    label.clone()
+                };
+                from_cyclictest(l, path, t)
             })
             .collect());
     }
@@ -141,15 +128,28 @@ pub fn load(path: &Path, metric: &str) -> Result<Vec<Dist>, ReportError> {
             path: path.to_owned(),
             source,
         })?;
-        let mut hist = LatencyHistogram::new();
-        let mut below = 0u64;
-        for l in &d.lines {
-            let n = l.total_count.saturating_sub(below);
-            if n > 0 {
-                hist.record_n((l.value * d.unit_ns).round() as u64, n);
+        // The 1 µs buckets written beside it (daemon, timer) are the exact distribution;
+        // the percentile lines only bound it.
+        let sibling = path.with_extension("cyclictest");
+        let exact = sibling
+            .is_file()
+            .then(|| load(&sibling, metric).ok())
+            .flatten()
+            .and_then(|mut v| v.pop())
+            .and_then(|d| d.hist)
+            .filter(|h| h.len() == d.total_count);
+        let hist = exact.unwrap_or_else(|| {
+            let mut hist = LatencyHistogram::new();
+            let mut below = 0u64;
+            for l in &d.lines {
+                let n = l.total_count.saturating_sub(below);
+                if n > 0 {
+                    hist.record_n((l.value * d.unit_ns).round() as u64, n);
+                }
+                below = below.max(l.total_count);
             }
-            below = below.max(l.total_count);
-        }
+            hist
+        });
         return Ok(vec![Dist {
             label,
             source: path.to_owned(),
@@ -160,6 +160,25 @@ pub fn load(path: &Path, metric: &str) -> Result<Vec<Dist>, ReportError> {
     Err(ReportError::Unknown {
         path: path.to_owned(),
     })
+}
+
+/// A cyclictest thread's column as a distribution (overflows placed at its max).
+pub fn from_cyclictest(label: String, source: &Path, t: &CyclictestThread) -> Dist {
+    let mut hist = LatencyHistogram::new();
+    for (us, &c) in t.buckets.iter().enumerate() {
+        if c > 0 {
+            hist.record_n(us as u64 * 1000, c);
+        }
+    }
+    if t.overflows > 0 {
+        hist.record_n(t.max_us * 1000, t.overflows);
+    }
+    Dist {
+        label,
+        source: source.to_owned(),
+        percentiles: t.percentiles(),
+        hist: Some(hist),
+    }
 }
 
 fn load_json(
@@ -207,8 +226,11 @@ fn load_json(
     }])
 }
 
+/// Reads one value of a summary, ns.
+pub type Getter = fn(&Percentiles) -> f64;
+
 /// The rows of every percentile table: name and accessor.
-pub const ROWS: [(&str, fn(&Percentiles) -> f64); 6] = [
+pub const ROWS: [(&str, Getter); 6] = [
     ("min", |p| p.min as f64),
     ("p50", |p| p.p50 as f64),
     ("p99", |p| p.p99 as f64),

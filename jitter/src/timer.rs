@@ -288,7 +288,7 @@ mod tests {
         })
         .unwrap();
         assert!(run.interrupted);
-        assert!(run.hist.len() > 0 && run.hist.len() < planned);
+        assert!(!run.hist.is_empty() && run.hist.len() < planned);
         // Everything published before the stop is in the result.
         assert!(run.hist.len() >= PARTIAL.load(Ordering::Relaxed));
     }
