@@ -136,7 +136,7 @@ fn live_shows_a_publishers_timing() {
     let rig = format!("t-live-{}", std::process::id());
     let ep = hil_exchange::Endpoint::new(&rig, "test-publisher").unwrap();
     let mut publisher = hil_exchange::TelemetryPublisher::open(&ep).unwrap();
-    let mut child = bin()
+    let child = bin()
         .args([
             "live",
             "--rig",
