@@ -82,7 +82,11 @@ if [ "$BUILD" = 1 ]; then
   run cargo build --release --manifest-path "$repo/Cargo.toml" -p hil-daq --bins \
     || echo "install.sh: hil-daq has no program yet; hil-io@daq will not start until it is installed" >&2
 fi
-if [ -x "$BIN_DIR/hil-daq" ] || [ "$DRY" = 1 ]; then bins+=(hil-daq); fi
+if [ -x "$BIN_DIR/hil-daq" ] || [ "$DRY" = 1 ]; then
+  bins+=(hil-daq)
+else
+  echo "install.sh: $BIN_DIR/hil-daq not built: io/daq will point at a missing program until it is installed" >&2
+fi
 for b in "${bins[@]}"; do
   if [ "$DRY" = 0 ] && [ ! -x "$BIN_DIR/$b" ]; then
     echo "install.sh: $BIN_DIR/$b is missing (build it, or drop --no-build)" >&2
