@@ -153,13 +153,39 @@ pub fn load(path: &Path, metric: &str) -> Result<Vec<Dist>, ReportError> {
         return Ok(vec![Dist {
             label,
             source: path.to_owned(),
-            percentiles: d.percentiles(),
+            percentiles: exact_percentiles(path).unwrap_or_else(|| d.percentiles()),
             hist: Some(hist),
         }]);
     }
     Err(ReportError::Unknown {
         path: path.to_owned(),
     })
+}
+
+/// The exact summary written beside an `.hgrm`: `<stem>.json` of `timer`, or the daemon's
+/// `summary.json` (`timing.<stem>`). The `.hgrm` alone only bounds percentiles that fall
+/// between its lines.
+fn exact_percentiles(hgrm: &Path) -> Option<Percentiles> {
+    let stem = hgrm.file_stem()?.to_str()?;
+    let own = hgrm.with_extension("json");
+    let (file, pointer) = if own.is_file() {
+        (own, "/percentiles".to_owned())
+    } else {
+        (
+            hgrm.with_file_name("summary.json"),
+            format!("/timing/{stem}"),
+        )
+    };
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(file).ok()?).ok()?;
+    let p: Percentiles = serde_json::from_value(v.pointer(&pointer)?.clone()).ok()?;
+    // Only if it describes the same samples.
+    let counted = hgrm_count(hgrm)?;
+    (p.count == counted).then_some(p)
+}
+
+fn hgrm_count(hgrm: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(hgrm).ok()?;
+    parse_hgrm(&text, 1000.0).ok().map(|d| d.total_count)
 }
 
 /// A cyclictest thread's column as a distribution (overflows placed at its max).
