@@ -364,6 +364,34 @@ mod tests {
     }
 
     #[test]
+    fn an_hgrm_takes_exact_percentiles_and_buckets_from_its_siblings() {
+        let h = sample();
+        let dir = std::env::temp_dir().join(format!("hil-jitter-sib-{}", std::process::id()));
+        crate::output::write_hist(&dir, "timer", &h).unwrap();
+        let exact = h.percentiles();
+        crate::output::write_json(&dir, "timer", &serde_json::json!({ "percentiles": exact }))
+            .unwrap();
+        let d = load(&dir.join("timer.hgrm"), "x").unwrap();
+        assert_eq!(d[0].percentiles, exact);
+        // The 1 µs buckets, not the coarser percentile lines.
+        let rebuilt = d[0].hist.as_ref().unwrap();
+        assert_eq!(rebuilt.len(), h.len());
+        assert_eq!(rebuilt.inner().iter_recorded().count(), 200);
+        // A summary of other samples is not taken.
+        crate::output::write_json(
+            &dir,
+            "timer",
+            &serde_json::json!({ "percentiles": Percentiles { count: 1, ..exact } }),
+        )
+        .unwrap();
+        assert_ne!(
+            load(&dir.join("timer.hgrm"), "x").unwrap()[0].percentiles,
+            exact
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn daemon_summary_reads_the_chosen_metric() {
         let p = Percentiles {
             count: 5,
