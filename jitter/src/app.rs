@@ -375,12 +375,14 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
                     peer_priority: (!rt.no_rt).then_some(peer_priority),
                 };
                 eprintln!(
-                    "hil-jitter ipc {}: {} round trips every {} µs; peer on core {:?} prio {:?}",
+                    "hil-jitter ipc {}: {} round trips every {} µs; peer {}",
                     w.name(),
                     opts.loops,
                     t.period_ns / 1000,
-                    opts.peer_cpu,
-                    opts.peer_priority
+                    match (opts.peer_cpu, opts.peer_priority) {
+                        (Some(c), Some(p)) => format!("on core {c} at SCHED_FIFO {p}"),
+                        _ => "not real-time (--no-rt)".to_owned(),
+                    }
                 );
                 let run = run_ipc_mode(opts, stop)?;
                 println!(
