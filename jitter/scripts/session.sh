@@ -29,7 +29,10 @@ echo "== 2. daemon at 10 kHz beside timer at 10 kHz" | tee -a "$out/session.txt"
 "$hil" demo --experiment "$repo/examples/realtime-10khz.toml" --output-dir "$out/daemon" \
   2>&1 | tee -a "$out/session.txt" || true
 run_dir="$(ls -d "$out"/daemon/*/ | tail -1)"
-"$hil" jitter timer --period-us 100 --duration-s 60 --cpu "$cpu" --priority "$prio" \
+# As many wake-ups as the daemon ran cycles (all 600000 unless its run ended early).
+cycles="$(sed -n 's/^ *"cycles_done": *\([0-9]*\).*/\1/p' "$run_dir/summary.json" | head -1)"
+[ "${cycles:-0}" -gt 0 ] || cycles=600000
+"$hil" jitter timer --period-us 100 --loops "$cycles" --cpu "$cpu" --priority "$prio" \
   -o "$out/timer-10khz" | tee -a "$out/session.txt"
 "$hil" jitter report "$run_dir" "$out/timer-10khz/timer.hgrm" --labels "daemon wake-up,timer" \
   --plot "$out/daemon-vs-timer-10khz" --title "10 kHz, core $cpu, SCHED_FIFO $prio" \

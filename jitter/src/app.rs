@@ -432,6 +432,13 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
             for (d, l) in dists.iter_mut().zip(&labels) {
                 d.label = l.clone();
             }
+            for d in dists.iter().filter(|d| d.percentiles.count == 0) {
+                eprintln!(
+                    "hil-jitter report: {} ({}) has no samples",
+                    d.label,
+                    d.source.display()
+                );
+            }
             let cols: Vec<_> = dists
                 .iter()
                 .map(|d| (d.label.clone(), d.percentiles))
