@@ -133,12 +133,16 @@ done
 if [ "$DRY" = 1 ]; then
   echo "+ sed piezo-hil -> $RIG_USER < $here/systemd/piezo-hil.tmpfiles > $DESTDIR$TMPFILESDIR/piezo-hil.conf"
 else
-  sed "s/ piezo-hil / $RIG_USER /" "$here/systemd/piezo-hil.tmpfiles" > "$DESTDIR$TMPFILESDIR/piezo-hil.conf"
+  sed "s/ piezo-hil piezo-hil / $RIG_USER $RIG_USER /; s/ root piezo-hil / root $RIG_USER /" \
+    "$here/systemd/piezo-hil.tmpfiles" > "$DESTDIR$TMPFILESDIR/piezo-hil.conf"
 fi
 note "$TMPFILESDIR/piezo-hil.conf"
 
-# 3. The rig's user (system account, no login, home = state directory).
-if [ "$MAKE_USER" = 1 ]; then
+# 3. The rig's user (system account, no login, home = state directory). A staged
+# install (--destdir) is for another system: the user is created where it is deployed.
+if [ "$MAKE_USER" = 1 ] && [ -n "$DESTDIR" ]; then
+  echo "install.sh: staging into $DESTDIR: not creating user $RIG_USER on this machine"
+elif [ "$MAKE_USER" = 1 ]; then
   if getent passwd "$RIG_USER" >/dev/null; then
     echo "install.sh: user $RIG_USER exists"
   else
