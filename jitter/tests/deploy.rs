@@ -183,7 +183,10 @@ fn dry_run_changes_nothing_and_uninstall_removes_everything() {
     assert!(install(&root, &[]).status.success());
     assert!(root.join("etc/piezo-hil/daemon.toml").is_file());
     let tmpfiles = std::fs::read_to_string(root.join("etc/tmpfiles.d/piezo-hil.conf")).unwrap();
-    assert!(tmpfiles.contains("d /tmp/iceoryx2 0750 piezo-hil piezo-hil -"), "{tmpfiles}");
+    assert!(
+        tmpfiles.contains("d /tmp/iceoryx2 0750 piezo-hil piezo-hil -"),
+        "{tmpfiles}"
+    );
     let link = std::fs::read_link(root.join("usr/lib/piezo-hil/io/sim")).unwrap();
     assert_eq!(link, root.join("usr/bin/hil-plant-sim"));
     // An edited configuration survives a reinstall.
