@@ -5,3 +5,4 @@
 pub mod backend;
 
 pub use backend::{Backend, BackendError, ChannelCounts, CycleStamp};
+pub mod comedi;
