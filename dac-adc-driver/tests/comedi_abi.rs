@@ -65,13 +65,21 @@ fn c_values() -> Option<HashMap<String, u64>> {
         "sizeof(enum comedi_conversion_direction)",
     ];
     let layouts = [
-        ("comedi_insn", &["insn", "n", "data", "subdev", "chanspec", "unused"][..]),
+        (
+            "comedi_insn",
+            &["insn", "n", "data", "subdev", "chanspec", "unused"][..],
+        ),
         ("comedi_insnlist", &["n_insns", "insns"]),
         ("comedi_range", &["min", "max", "unit"]),
-        ("comedi_polynomial_t", &["coefficients", "expansion_origin", "order"]),
+        (
+            "comedi_polynomial_t",
+            &["coefficients", "expansion_origin", "order"],
+        ),
         ("comedi_softcal_t", &["to_phys", "from_phys"]),
     ];
-    let mut src = String::from("#include <stdio.h>\n#include <stddef.h>\n#include <comedilib.h>\nint main(void){\n");
+    let mut src = String::from(
+        "#include <stdio.h>\n#include <stddef.h>\n#include <comedilib.h>\nint main(void){\n",
+    );
     for n in names {
         src += &format!("printf(\"%s %llu\\n\", \"{n}\", (unsigned long long)({n}));\n");
     }
@@ -155,19 +163,40 @@ fn layouts_and_constants_match_the_c_headers() {
         ("comedi_insn.n", offset_of!(comedi_insn, n) as u64),
         ("comedi_insn.data", offset_of!(comedi_insn, data) as u64),
         ("comedi_insn.subdev", offset_of!(comedi_insn, subdev) as u64),
-        ("comedi_insn.chanspec", offset_of!(comedi_insn, chanspec) as u64),
+        (
+            "comedi_insn.chanspec",
+            offset_of!(comedi_insn, chanspec) as u64,
+        ),
         ("comedi_insn.unused", offset_of!(comedi_insn, unused) as u64),
-        ("sizeof(comedi_insnlist)", size_of::<comedi_insnlist>() as u64),
-        ("alignof(comedi_insnlist)", align_of::<comedi_insnlist>() as u64),
-        ("comedi_insnlist.n_insns", offset_of!(comedi_insnlist, n_insns) as u64),
-        ("comedi_insnlist.insns", offset_of!(comedi_insnlist, insns) as u64),
+        (
+            "sizeof(comedi_insnlist)",
+            size_of::<comedi_insnlist>() as u64,
+        ),
+        (
+            "alignof(comedi_insnlist)",
+            align_of::<comedi_insnlist>() as u64,
+        ),
+        (
+            "comedi_insnlist.n_insns",
+            offset_of!(comedi_insnlist, n_insns) as u64,
+        ),
+        (
+            "comedi_insnlist.insns",
+            offset_of!(comedi_insnlist, insns) as u64,
+        ),
         ("sizeof(comedi_range)", size_of::<comedi_range>() as u64),
         ("alignof(comedi_range)", align_of::<comedi_range>() as u64),
         ("comedi_range.min", offset_of!(comedi_range, min) as u64),
         ("comedi_range.max", offset_of!(comedi_range, max) as u64),
         ("comedi_range.unit", offset_of!(comedi_range, unit) as u64),
-        ("sizeof(comedi_polynomial_t)", size_of::<comedi_polynomial_t>() as u64),
-        ("alignof(comedi_polynomial_t)", align_of::<comedi_polynomial_t>() as u64),
+        (
+            "sizeof(comedi_polynomial_t)",
+            size_of::<comedi_polynomial_t>() as u64,
+        ),
+        (
+            "alignof(comedi_polynomial_t)",
+            align_of::<comedi_polynomial_t>() as u64,
+        ),
         (
             "comedi_polynomial_t.coefficients",
             offset_of!(comedi_polynomial_t, coefficients) as u64,
@@ -176,11 +205,26 @@ fn layouts_and_constants_match_the_c_headers() {
             "comedi_polynomial_t.expansion_origin",
             offset_of!(comedi_polynomial_t, expansion_origin) as u64,
         ),
-        ("comedi_polynomial_t.order", offset_of!(comedi_polynomial_t, order) as u64),
-        ("sizeof(comedi_softcal_t)", size_of::<comedi_softcal_t>() as u64),
-        ("alignof(comedi_softcal_t)", align_of::<comedi_softcal_t>() as u64),
-        ("comedi_softcal_t.to_phys", offset_of!(comedi_softcal_t, to_phys) as u64),
-        ("comedi_softcal_t.from_phys", offset_of!(comedi_softcal_t, from_phys) as u64),
+        (
+            "comedi_polynomial_t.order",
+            offset_of!(comedi_polynomial_t, order) as u64,
+        ),
+        (
+            "sizeof(comedi_softcal_t)",
+            size_of::<comedi_softcal_t>() as u64,
+        ),
+        (
+            "alignof(comedi_softcal_t)",
+            align_of::<comedi_softcal_t>() as u64,
+        ),
+        (
+            "comedi_softcal_t.to_phys",
+            offset_of!(comedi_softcal_t, to_phys) as u64,
+        ),
+        (
+            "comedi_softcal_t.from_phys",
+            offset_of!(comedi_softcal_t, from_phys) as u64,
+        ),
     ];
     let mut wrong = Vec::new();
     for (name, v) in &ours {
@@ -190,7 +234,11 @@ fn layouts_and_constants_match_the_c_headers() {
         }
     }
     assert_eq!(ours.len(), c.len(), "every C value is compared");
-    assert!(wrong.is_empty(), "bindings disagree with comedilib.h:\n{}", wrong.join("\n"));
+    assert!(
+        wrong.is_empty(),
+        "bindings disagree with comedilib.h:\n{}",
+        wrong.join("\n")
+    );
     println!("{} layouts and constants match {HEADER}", ours.len());
 }
 
@@ -221,11 +269,19 @@ fn rust_polynomials_agree_with_comedilib() {
         for x in [1.0, 17.0, 2047.0, 32768.0, 65534.0] {
             // SAFETY: valid polynomial.
             let theirs = unsafe { (lib.comedi_to_physical)(x as u32, &c) };
-            assert!((p.eval(x) - theirs).abs() < 1e-9, "{p:?} at {x}: {} vs {theirs}", p.eval(x));
+            assert!(
+                (p.eval(x) - theirs).abs() < 1e-9,
+                "{p:?} at {x}: {} vs {theirs}",
+                p.eval(x)
+            );
         }
     }
     // The linear fallback is comedi_to_phys / comedi_from_phys.
-    let r = comedi_range { min: -10.0, max: 10.0, unit: UNIT_VOLT };
+    let r = comedi_range {
+        min: -10.0,
+        max: 10.0,
+        unit: UNIT_VOLT,
+    };
     let to = Polynomial::linear_to_phys(r.min, r.max, 0xffff);
     for raw in [1u32, 100, 0x8000, 0xfffe] {
         // SAFETY: valid range.
@@ -281,12 +337,24 @@ fn softcal_polynomials_come_through_the_calibration_file_parser() {
     assert_eq!(p.origin, 32767.5);
     assert_eq!(p.coefficients[..3], [0.00125, 0.000152590219, 2.5e-13]);
     let q = cal.converter(1, 5, 0, Direction::FromPhysical).unwrap();
-    assert_eq!((q.order, q.origin, q.coefficients[..2].to_vec()), (1, -0.003, vec![32768.2, 3276.4]));
+    assert_eq!(
+        (q.order, q.origin, q.coefficients[..2].to_vec()),
+        (1, -0.003, vec![32768.2, 3276.4])
+    );
     // comedilib derives the missing direction of an order-1 polynomial only; none here.
-    assert!(cal.converter(0, 2, 1, Direction::ToPhysical).is_none(), "channel 2 not listed");
-    assert!(cal.converter(0, 0, 0, Direction::ToPhysical).is_none(), "range 0 not listed");
+    assert!(
+        cal.converter(0, 2, 1, Direction::ToPhysical).is_none(),
+        "channel 2 not listed"
+    );
+    assert!(
+        cal.converter(0, 0, 0, Direction::ToPhysical).is_none(),
+        "range 0 not listed"
+    );
     let missing = CalibrationFile::parse(dir.join("absent.cal").to_str().unwrap());
-    assert!(matches!(missing, Err(hil_daq::comedi::ComediError::Calibration { .. })));
+    assert!(matches!(
+        missing,
+        Err(hil_daq::comedi::ComediError::Calibration { .. })
+    ));
     std::fs::write(&path, "{ nonsense").unwrap();
     assert!(CalibrationFile::parse(path.to_str().unwrap()).is_err());
     let _ = std::fs::remove_dir_all(&dir);
@@ -299,6 +367,9 @@ fn a_missing_device_is_a_clear_error() {
         device: "/dev/comedi-none-such".into(),
         ..Default::default()
     };
-    let e = hil_daq::comedi::ComediBackend::open(&s).err().unwrap().to_string();
+    let e = hil_daq::comedi::ComediBackend::open(&s)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("/dev/comedi-none-such"), "{e}");
 }

@@ -433,7 +433,10 @@ fn library_cross_check(r: &mut SelftestReport, card: &ComediBackend) {
                 )
             };
             let ours = conv.to_raw(v);
-            if ours != Some(c) || (conv.source == CalibrationSource::Hardcal && ours != Some(lin)) {
+            // comedi_from_phys rounds halves up, comedi_from_physical (which we follow) to
+            // even: one code apart at exact halves.
+            let lin_ok = ours.is_some_and(|o| o.abs_diff(lin) <= 1);
+            if ours != Some(c) || (conv.source == CalibrationSource::Hardcal && !lin_ok) {
                 code_mismatch.push((ch.channel, v, ours, c, lin));
             }
         }
