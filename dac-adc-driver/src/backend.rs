@@ -67,4 +67,34 @@ pub trait Backend {
     /// Writes the configured safe values to every output, bypassing any cycle state. Called
     /// at start, on exit, on signals, on watchdog expiry and after any fault.
     fn write_safe(&mut self) -> Result<(), BackendError>;
+
+    /// Reads `inputs` with the outputs held at `held` (what the last [`Backend::cycle`]
+    /// wrote). The daemon samples at the deadline and actuates after its controller step,
+    /// so the driver needs a read that applies nothing new; a card without the distinction
+    /// rewrites the held values, which a DAC ignores.
+    fn sample(&mut self, held: &[f64], inputs: &mut [f64]) -> Result<CycleStamp, BackendError> {
+        self.cycle(held, inputs)
+    }
+
+    /// Prepares an experiment of `period_ns` (`seed` is for emulated cards); reopens a
+    /// device lost by an earlier fault. Not called inside the loop.
+    fn begin(&mut self, _period_ns: u64, _seed: u64) -> Result<(), BackendError> {
+        Ok(())
+    }
+
+    /// Events the card reported since the last call that are not errors of a call: `STATUS_*`
+    /// bits of the contract (a board's own clamp or watchdog) and faults it counted on its
+    /// own (a discarded stale or duplicate reply).
+    fn take_events(&mut self) -> BackendEvents {
+        BackendEvents::default()
+    }
+}
+
+/// See [`Backend::take_events`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BackendEvents {
+    /// `shm_schema::STATUS_*` bits to report.
+    pub status: u32,
+    /// Faults to add to the driver's count.
+    pub faults: u64,
 }

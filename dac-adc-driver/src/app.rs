@@ -1,0 +1,175 @@
+//! The `hil-daq` program (also `hil daq`): serves the daemon of one rig from a DAQ card.
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
+
+use crate::serial::{SerialBackend, SerialSettings};
+use crate::{
+    Backend, BackendKind, DaemonWatch, DaqConfig, Driver, DriverSettings, DEFAULT_DAQ_CONFIG,
+};
+
+/// Serve the daemon of one rig from a DAQ card, until SIGINT/SIGTERM; outputs safe at
+/// start, on exit and on any fault.
+#[derive(Parser, Debug)]
+#[command(name = "hil-daq", version)]
+struct Args {
+    /// Configuration file (TOML); the built-in default (serial board) if absent.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Rig name; overrides the file's.
+    #[arg(long)]
+    rig: Option<String>,
+    /// Serial device; overrides serial.device.
+    #[arg(long)]
+    device: Option<String>,
+    /// Pin to this core (keep it off the daemon's).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority (below the daemon's), memory locked.
+    #[arg(long)]
+    priority: Option<i32>,
+    /// Spin through each period instead of sleeping until just before the next deadline.
+    #[arg(long)]
+    no_pacing: bool,
+    /// Print the effective configuration and exit.
+    #[arg(long)]
+    print_config: bool,
+}
+
+/// Runs the program with `args` (program name first); returns the exit status.
+pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
+    match real_main(args) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("hil-daq: {e:#}");
+            1
+        }
+    }
+}
+
+fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
+    let args = Args::parse_from(args);
+    let (text, origin) = match &args.config {
+        Some(p) => (
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (DEFAULT_DAQ_CONFIG.to_owned(), "built-in default".to_owned()),
+    };
+    let mut config = DaqConfig::parse(&text, &origin)?;
+    if let Some(rig) = args.rig.clone() {
+        shm_schema::ServiceNames::new(&rig)?;
+        config.rig = rig;
+    }
+    if let (Some(dev), Some(s)) = (args.device.clone(), config.serial.as_mut()) {
+        s.device = dev;
+    }
+    if args.print_config {
+        println!("# from {origin}\n{text}");
+        return Ok(());
+    }
+    // Before anything can fail half-way: a signal from here on ends in the safe state.
+    let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
+    match config.backend {
+        BackendKind::Serial => {
+            let s = config.serial.clone().context("no [serial] table")?;
+            let (_, inputs) = config.card_channels();
+            let backend = SerialBackend::open(SerialSettings {
+                device: s.device.clone(),
+                baud: s.baud,
+                reply_timeout_us: s.reply_timeout_us,
+                configure_timeout_ms: s.configure_timeout_ms,
+                board_watchdog_ms: s.board_watchdog_ms,
+                safe_volts: config.card_safe_volts(),
+                inputs,
+            })
+            .with_context(|| format!("serial board on {}", s.device))?;
+            let report = |b: &SerialBackend| format!("line {:?}", b.stats());
+            run(&config, &args, backend, stop, report)
+        }
+        BackendKind::Comedi => comedi(&config),
+    }
+}
+
+fn comedi(_config: &DaqConfig) -> Result<()> {
+    bail!(
+        "backend = \"comedi\": this build has no comedi backend yet (it is developed \
+         separately); use backend = \"serial\""
+    )
+}
+
+fn run<B: Backend>(
+    config: &DaqConfig,
+    args: &Args,
+    backend: B,
+    stop: &'static std::sync::atomic::AtomicBool,
+    report: impl Fn(&B) -> String,
+) -> Result<()> {
+    let name = backend.name().to_owned();
+    let mut driver = Driver::new(
+        DriverSettings {
+            outputs: config.outputs.clone(),
+            inputs: config.inputs.clone(),
+            watchdog_cycles: config.watchdog_cycles,
+        },
+        backend,
+    )
+    .context("writing the safe values at start")?;
+    if args.cpu.is_some() || args.priority.is_some() {
+        hil_rt::apply_current_thread(&hil_rt::RtRequest {
+            cpu: args.cpu,
+            priority: args.priority,
+            lock_memory: args.priority.is_some(),
+            prefault_stack_bytes: if args.priority.is_some() {
+                256 * 1024
+            } else {
+                0
+            },
+            ..Default::default()
+        })
+        .context("real-time setup")?;
+    }
+    let mut policy = PollPolicy::default();
+    if args.no_pacing {
+        policy.wake_guard = None;
+    }
+    let ep = Endpoint::new(&config.rig, "hil-daq")?;
+    let link = IoLink::open_io(&ep)?;
+    let _watch = if config.watch_daemon_node {
+        match DaemonWatch::start(&config.rig, Duration::from_millis(10)) {
+            Ok(w) => {
+                driver.watch_daemon(w.flag());
+                Some(w)
+            }
+            Err(e) => {
+                eprintln!(
+                    "hil-daq: not watching the daemon's node ({e}); the cycle watchdog still runs"
+                );
+                None
+            }
+        }
+    } else {
+        None
+    };
+    eprintln!(
+        "hil-daq: serving rig {:?} with {name} (from config; watchdog {} periods); outputs safe",
+        config.rig, config.watchdog_cycles
+    );
+    let served = serve(&link, &mut driver, stop, policy, hil_rt::monotonic_ns);
+    let safe = driver.make_safe();
+    eprintln!(
+        "hil-daq: stopped by {}; {:?}; {}; outputs {}",
+        hil_rt::shutdown::signal_name().unwrap_or("request"),
+        driver.stats(),
+        report(driver.backend()),
+        match &safe {
+            Ok(()) => "safe".to_owned(),
+            Err(e) => format!("NOT confirmed safe ({e}); the board's own watchdog must act"),
+        }
+    );
+    served?;
+    Ok(())
+}
