@@ -84,6 +84,17 @@ pub fn main() -> ! {
             argv[0] = "hil-plant-sim".into();
             hil_plant_sim::app::main_from(argv)
         }
+        // hil-daq: the DAQ driver and its board emulator.
+        Some("daq") => {
+            argv.remove(0);
+            argv[0] = "hil-daq".into();
+            hil_daq::app::main_from(argv)
+        }
+        Some("daq-emulator") => {
+            argv.remove(0);
+            argv[0] = "hil-daq-emulator".into();
+            hil_daq::emulator::app::main_from(argv)
+        }
         _ => {
             let cli = Cli::parse();
             match dispatch(&cli.rig, cli.cmd) {

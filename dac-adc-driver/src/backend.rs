@@ -47,6 +47,20 @@ pub enum BackendError {
     /// A reply arrived but was malformed (bad CRC, framing, sequence).
     #[error("bad reply from the card: {0}")]
     Protocol(String),
+    /// A serial reply could not be opened (framing, CRC, layout). Kept apart from
+    /// [`BackendError::Protocol`] so the loop builds no message string.
+    #[error("bad reply from the board: {0}")]
+    Frame(crate::protocol::DecodeError),
+    /// The board answered but refused the command (`BOARD_*` status bits).
+    #[error("the board refused the command (status 0x{status:04x})")]
+    Refused {
+        /// The board's status word.
+        status: u16,
+    },
+    /// The device went away (hung up, unplugged) now or earlier; it is reopened at the
+    /// next experiment. A static text, so the loop allocates nothing.
+    #[error("device lost: {0}; reopened at the next experiment")]
+    Gone(&'static str),
     /// The device failed (I/O error, unplugged).
     #[error("device error: {0}")]
     Device(String),

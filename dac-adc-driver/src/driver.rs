@@ -174,7 +174,7 @@ impl<B: Backend> Driver<B> {
                 self.stats.timeouts += 1;
                 STATUS_DEVICE_FAULT
             }
-            BackendError::Protocol(_) => {
+            BackendError::Protocol(_) | BackendError::Frame(_) | BackendError::Refused { .. } => {
                 self.stats.protocol += 1;
                 STATUS_DEVICE_FAULT
             }
@@ -182,7 +182,7 @@ impl<B: Backend> Driver<B> {
                 self.stats.out_of_range += 1;
                 STATUS_INPUT_OUT_OF_RANGE
             }
-            BackendError::Device(_) | BackendError::Open { .. } => {
+            BackendError::Device(_) | BackendError::Gone(_) | BackendError::Open { .. } => {
                 self.stats.device += 1;
                 STATUS_DEVICE_FAULT
             }

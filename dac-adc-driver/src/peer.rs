@@ -66,6 +66,7 @@ fn watch(service: &str, every: Duration, dead: &AtomicBool, stop: &AtomicBool) {
     };
     let mut factory = None;
     let mut seen_alive = false;
+    let mut strikes = 0u32;
     while !stop.load(Ordering::Relaxed) {
         std::thread::sleep(every);
         if factory.is_none() {
@@ -81,20 +82,31 @@ fn watch(service: &str, every: Duration, dead: &AtomicBool, stop: &AtomicBool) {
             publishers.insert(p.node_id);
             CallbackProgression::Continue
         });
+        // Dead means seen dead (or gone), twice running: a listing that fails or races a
+        // node's creation elsewhere must not trip the watchdog under a live daemon.
         let mut alive = false;
-        let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-            if let NodeState::Alive(view) = &state {
-                if publishers.contains(view.id()) {
-                    alive = true;
-                }
+        let mut dead_seen = 0usize;
+        let listed = Node::<ipc::Service>::list(Config::global_config(), |state| {
+            match &state {
+                NodeState::Alive(view) if publishers.contains(view.id()) => alive = true,
+                NodeState::Dead(view) if publishers.contains(view.id()) => dead_seen += 1,
+                _ => {}
             }
             CallbackProgression::Continue
         });
+        let gone =
+            listed.is_ok() && !alive && (publishers.is_empty() || dead_seen == publishers.len());
         if alive {
             seen_alive = true;
+            strikes = 0;
             dead.store(false, Ordering::Relaxed);
-        } else if seen_alive {
-            dead.store(true, Ordering::Relaxed);
+        } else if seen_alive && gone {
+            strikes += 1;
+            if strikes >= 2 {
+                dead.store(true, Ordering::Relaxed);
+            }
+        } else {
+            strikes = 0;
         }
     }
 }

@@ -150,23 +150,19 @@ impl SerialBackend {
         )
     }
 
-    fn lost(&mut self, what: &str) -> BackendError {
+    fn lost(&mut self, what: &'static str) -> BackendError {
         self.stats.device_errors += 1;
         self.port = None;
         self.fd = -1;
         self.healthy = false;
-        BackendError::Device(format!(
-            "{}: {what}; the port is closed and reopened at the next experiment",
-            self.settings.device
-        ))
+        BackendError::Gone(what)
     }
 
     fn send(&mut self, cmd: &Command) -> Result<(), BackendError> {
         if self.port.is_none() {
-            return Err(BackendError::Device(format!(
-                "{} lost earlier; reopened at the next experiment",
-                self.settings.device
-            )));
+            return Err(BackendError::Gone(
+                "the port was closed after an earlier failure",
+            ));
         }
         let mut wire = [0u8; MAX_WIRE];
         let n = encode_command(cmd, &mut wire);
@@ -282,10 +278,7 @@ impl SerialBackend {
                 self.healthy = true;
                 self.note_status(r.status);
                 if r.status & (BOARD_REFUSED | BOARD_NOT_CONFIGURED) != 0 {
-                    return Err(BackendError::Protocol(format!(
-                        "the board refused command {} (status 0x{:04x})",
-                        cmd.seq, r.status
-                    )));
+                    return Err(BackendError::Refused { status: r.status });
                 }
                 return Ok(r);
             }
@@ -293,7 +286,7 @@ impl SerialBackend {
             // which will not come again: give up now rather than at the budget's end.
             if let Some(e) = refused {
                 self.healthy = false;
-                return Err(BackendError::Protocol(e.to_string()));
+                return Err(BackendError::Frame(e));
             }
         }
     }
@@ -326,11 +319,7 @@ impl SerialBackend {
         let r = self.transact(&cmd, self.settings.reply_timeout_us)?;
         let sampled_ns = hil_rt::monotonic_ns();
         if (r.n_in as usize) < inputs.len() {
-            return Err(BackendError::Protocol(format!(
-                "reply carries {} inputs, {} configured",
-                r.n_in,
-                inputs.len()
-            )));
+            return Err(BackendError::Frame(DecodeError::Channels(r.n_in)));
         }
         for (channel, (d, &s)) in inputs.iter_mut().zip(&r.inputs).enumerate() {
             *d = uv_to_volts(s).ok_or(BackendError::OutOfRange { channel })?;
@@ -372,8 +361,10 @@ impl Backend for SerialBackend {
     fn write_safe(&mut self) -> Result<(), BackendError> {
         let cmd = self.command(CMD_SAFE);
         if self.healthy {
-            self.transact(&cmd, self.settings.reply_timeout_us.max(1000))
-                .map(|_| ())
+            // Outside the loop (start, exit, idle heartbeats, a dead daemon): confirmation
+            // matters more than time, so the generous CONFIGURE budget applies.
+            let budget = self.settings.configure_timeout_ms * 1000;
+            self.transact(&cmd, budget).map(|_| ())
         } else {
             // The line just failed: do not spend another budget waiting. The board's
             // reply, if it comes, is dropped quietly by the next transaction.

@@ -78,7 +78,11 @@ fn exchanges_round_trip_and_the_plant_moves_once_per_apply() {
     let mut last = s0.card_cycle;
     for k in 0..200 {
         let u = 5.0; // V at the DAC, ~47 um
+        let tc = Instant::now();
         let st = b.cycle(&[u], &mut y).unwrap();
+        if k < 5 {
+            println!("apply {k}: {:?}", tc.elapsed());
+        }
         assert_eq!(
             st.card_cycle,
             last + 1,
@@ -164,10 +168,10 @@ fn a_vanished_port_is_a_device_error_and_every_later_call_fails_fast() {
     assert!(
         r[first_bad..]
             .iter()
-            .any(|x| x.as_ref().unwrap_err().contains("device error")),
+            .any(|x| x.as_ref().unwrap_err().contains("device lost")),
         "{r:?}"
     );
-    assert!(matches!(b.write_safe(), Err(BackendError::Device(_))));
+    assert!(matches!(b.write_safe(), Err(BackendError::Gone(_))));
     assert!(b.stats().device_errors >= 1);
     // Reopening a vanished device fails with a clear error instead of hanging.
     assert!(matches!(

@@ -163,3 +163,258 @@ inverse = "nano-op65"
     );
     Experiment::parse(&text, "test").unwrap()
 }
+
+/// A serial DAQ chain serving `rig`: `hil daq-emulator` on a pseudo-terminal and `hil daq`
+/// on its other end. Both are killed (SIGKILL) on drop if still alive.
+pub struct DaqChain {
+    /// The board emulator.
+    pub emulator: Child,
+    /// The driver.
+    pub driver: Option<Child>,
+    /// The emulator's log of safe/live output changes.
+    pub emulator_log: PathBuf,
+    /// The driver's stderr.
+    pub driver_log: PathBuf,
+    dir: PathBuf,
+}
+
+/// The `hil daq` configuration the chain runs with: the default scaling, `device`, the
+/// in-loop reply budget and the watchdog in periods.
+pub fn daq_config(
+    rig: &str,
+    device: &std::path::Path,
+    reply_timeout_us: u64,
+    watchdog_cycles: u32,
+) -> String {
+    hil_daq::DEFAULT_DAQ_CONFIG
+        .replace("rig = \"default\"", &format!("rig = \"{rig}\""))
+        .replace("/dev/ttyACM0", &device.display().to_string())
+        .replace(
+            "reply_timeout_us = 400",
+            &format!("reply_timeout_us = {reply_timeout_us}"),
+        )
+        .replace("cycles = 10", &format!("cycles = {watchdog_cycles}"))
+}
+
+/// Whether this process may use SCHED_FIFO (root in CI); prints why not otherwise.
+pub fn may_use_fifo() -> bool {
+    let ok = hil_rt::probe(&hil_rt::RtRequest {
+        priority: Some(80),
+        lock_memory: true,
+        ..Default::default()
+    })
+    .is_empty();
+    if !ok {
+        println!("not privileged: daemon, driver and emulator run without real-time priority");
+    }
+    ok
+}
+
+impl DaqChain {
+    /// Starts the emulator with `plant_toml` (a `[plant]` table, or the default) and the
+    /// fault list `inject`, then the driver with `daq_toml` from [`daq_config`] (its
+    /// device is replaced by the emulator's link). `fifo` runs both at SCHED_FIFO 70 on
+    /// core 0, off the daemon's core.
+    pub fn start(
+        rig: &str,
+        plant_toml: Option<&str>,
+        inject: &str,
+        daq_toml: impl Fn(&std::path::Path) -> String,
+        fifo: bool,
+    ) -> Self {
+        let dir = std::env::temp_dir().join(format!("{rig}-daq"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let link = dir.join("board.tty");
+        let emulator_log = dir.join("emulator.log");
+        let driver_log = dir.join("driver.log");
+        let mut cmd = Command::new(hil_binary());
+        cmd.arg("daq-emulator")
+            .arg("--link")
+            .arg(&link)
+            .arg("--log")
+            .arg(&emulator_log)
+            .arg("--inject")
+            .arg(inject);
+        if let Some(p) = plant_toml {
+            let cfg = dir.join("emulator.toml");
+            std::fs::write(&cfg, p).unwrap();
+            cmd.arg("--config").arg(&cfg);
+        }
+        let emu_err = std::fs::File::create(dir.join("emulator.err")).unwrap();
+        let emulator = cmd
+            .stdin(Stdio::null())
+            .stderr(emu_err)
+            .spawn()
+            .expect("spawn emulator");
+        let until = Instant::now() + Duration::from_secs(20);
+        while !link.exists() {
+            assert!(Instant::now() < until, "the emulator made no link");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if fifo {
+            set_fifo_of(emulator.id(), 70);
+        }
+        let cfg = dir.join("daq.toml");
+        std::fs::write(&cfg, daq_toml(&link)).unwrap();
+        let mut chain = Self {
+            emulator,
+            driver: None,
+            emulator_log,
+            driver_log,
+            dir,
+        };
+        chain.start_driver(&cfg, rig, fifo);
+        chain
+    }
+
+    fn start_driver(&mut self, cfg: &std::path::Path, rig: &str, fifo: bool) {
+        let log = std::fs::File::create(&self.driver_log).unwrap();
+        let mut cmd = Command::new(hil_binary());
+        cmd.arg("daq")
+            .arg("--config")
+            .arg(cfg)
+            .arg("--rig")
+            .arg(rig)
+            .arg("--cpu")
+            .arg("0");
+        if fifo {
+            cmd.arg("--priority").arg("70");
+        }
+        let child = cmd
+            .stdin(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .expect("spawn hil daq");
+        self.driver = Some(child);
+    }
+
+    /// The emulator's log so far.
+    pub fn emulator_log(&self) -> String {
+        std::fs::read_to_string(&self.emulator_log).unwrap_or_default()
+    }
+
+    /// Ends the driver with SIGTERM (waiting at most 10 s, then SIGKILL); returns its stderr.
+    pub fn stop_driver(&mut self) -> String {
+        if let Some(mut c) = self.driver.take() {
+            // SAFETY: plain kill(2) of our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let until = Instant::now() + Duration::from_secs(10);
+            while c.try_wait().ok().flatten().is_none() {
+                if Instant::now() > until {
+                    let _ = c.kill();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let _ = c.wait();
+        }
+        std::fs::read_to_string(&self.driver_log).unwrap_or_default()
+    }
+
+    /// Whether the driver process is still running.
+    pub fn driver_alive(&mut self) -> bool {
+        self.driver
+            .as_mut()
+            .is_some_and(|c| c.try_wait().ok().flatten().is_none())
+    }
+}
+
+impl Drop for DaqChain {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.driver.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        let _ = self.emulator.kill();
+        let _ = self.emulator.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+fn set_fifo_of(pid: u32, priority: i32) {
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: valid pointer to a live sched_param; failure leaves the policy unchanged.
+    unsafe { libc::sched_setscheduler(pid as i32, libc::SCHED_FIFO, &param) };
+}
+
+/// Entries of an emulator log: (CLOCK_MONOTONIC ns, outputs safe).
+pub fn emulator_transitions(log: &str) -> Vec<(u64, bool)> {
+    log.lines()
+        .filter_map(|l| {
+            let t = l.strip_prefix("t_ns=")?.split(' ').next()?.parse().ok()?;
+            let state = l.split(' ').find_map(|w| w.strip_prefix("state="))?;
+            Some((t, state == "safe"))
+        })
+        .collect()
+}
+
+/// A running `hil daemon --once <experiment>` on `rig`, real-time where privileged.
+pub struct DaemonOnce {
+    child: Option<Child>,
+    dir: PathBuf,
+}
+
+impl DaemonOnce {
+    /// Starts it with `experiment` (TOML text); results under a private directory.
+    pub fn start(rig: &str, tag: &str, experiment: &str, rt: bool) -> Self {
+        let dir = std::env::temp_dir().join(format!("{rig}-{tag}-daemon"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let exp = dir.join("exp.toml");
+        std::fs::write(&exp, experiment).unwrap();
+        let mut cmd = Command::new(hil_binary());
+        cmd.arg("daemon").arg("--rig").arg(rig);
+        if !rt {
+            cmd.arg("--no-rt");
+        }
+        let child = cmd
+            .arg("--output-dir")
+            .arg(&dir)
+            .arg("--once")
+            .arg(&exp)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn hil daemon");
+        Self {
+            child: Some(child),
+            dir,
+        }
+    }
+
+    /// Waits for the end (at most `limit`, then SIGKILL); returns the exit code and the
+    /// JSON summary (Null if none was printed).
+    pub fn wait(mut self, limit: Duration) -> (i32, serde_json::Value, String) {
+        let mut child = self.child.take().expect("started");
+        let until = Instant::now() + limit;
+        while child.try_wait().ok().flatten().is_none() {
+            if Instant::now() > until {
+                let _ = child.kill();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let out = child.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+        let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+        let summary = serde_json::from_str(stdout.trim()).unwrap_or(serde_json::Value::Null);
+        (out.status.code().unwrap_or(-1), summary, stderr)
+    }
+
+    /// SIGKILL, as a crash would.
+    pub fn kill9(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for DaemonOnce {
+    fn drop(&mut self) {
+        self.kill9();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}

@@ -1,0 +1,248 @@
+//! The serial DAQ chain end to end: daemon ↔ `hil daq` ↔ pseudo-terminal ↔
+//! `hil daq-emulator` ↔ Nano-OP65, against the same experiment on plant-sim; faults on the
+//! line; the daemon killed under a live output. Every wait has a limit (no hang), and no
+//! assertion is about wall-clock time: times are measured and printed.
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use hil_daemon::cycle::EndReason;
+use hil_daemon::experiment::Experiment;
+use hil_tests::*;
+use shm_schema::STATUS_DEVICE_FAULT;
+
+/// One chain at a time: several emulators, drivers and daemons on two cores would turn
+/// the tests into a measurement of the scheduler.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The same stage for both sides: the Nano-OP65 with perturbed weights, sensor noise on
+/// (seeded), so the comparison also covers the noise draws.
+const PLANT: &str = r#"
+[plant]
+kind = "nano-op65"
+weight_perturbation = 0.15
+convention = "full-width"
+noise_std = 0.002
+seed = 7
+"#;
+
+/// plant-sim with that stage and the driver's clamp range (±10 V).
+fn sim_config(rig: &str) -> String {
+    format!("rig = \"{rig}\"\n{PLANT}\n[io]\nsafe_output = 0.0\noutput_min = -10.0\noutput_max = 10.0\n")
+}
+
+/// The wire carries integer µV: the sensor's LSB is 1 µV × 10 µm/V = 1e-5 µm, the
+/// output's 1 µV. Allow 100 sensor LSBs for their effect through the closed loop.
+const QUANTISATION_TOL_UM: f64 = 100.0 * 1e-5;
+
+/// PI (integral only, stable at 1 kHz) + feedforward + nominal inverse on a 10 Hz sine.
+fn experiment(mode: &str, duration: f64, extra: &str) -> String {
+    format!(
+        r#"
+name = "daq-serial-{mode}"
+mode = "{mode}"
+rate_hz = 1000.0
+duration_s = {duration:.1}
+seed = 7
+{extra}
+[evaluation]
+last_periods = 5.0
+[limits]
+safe_output = 0.0
+output_min = -10.0
+output_max = 10.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = 10.0
+[controller]
+kind = "pi-ff"
+kp = 0.0
+ki = 50.0
+inverse = "nano-op65"
+"#
+    )
+}
+
+#[test]
+fn lockstep_through_the_serial_chain_matches_plant_sim_within_quantisation() {
+    let _one = one_at_a_time();
+    let rig = rig("daq-lock");
+    let _chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        "",
+        |dev| daq_config(&rig, dev, 500_000, 1000),
+        false,
+    );
+    let text = experiment("lockstep", 10.0, "lockstep_timeout_ms = 2000.0");
+    let exp = Experiment::parse(&text, "test").unwrap();
+    let t0 = Instant::now();
+    let (a, rec_a) = run_over_iceoryx2(&rig, &exp);
+    let took = t0.elapsed();
+    let (b, rec_b) = run_in_process(&sim_config(&rig), &exp);
+    assert_eq!(a.end, EndReason::Completed, "{:?}", a.end);
+    assert_eq!(b.end, EndReason::Completed);
+    assert_eq!(a.missed_samples, 0);
+    assert!(a.io_source.starts_with("serial:"), "{}", a.io_source);
+    assert_eq!(rec_a.records.len(), rec_b.records.len());
+    let (mut dy, mut du) = (0.0f64, 0.0f64);
+    for (x, y) in rec_a.records.iter().zip(&rec_b.records) {
+        dy = dy.max((x.y - y.y).abs());
+        du = du.max((x.u - y.u).abs());
+    }
+    let drms = (a.metrics.rms_error - b.metrics.rms_error).abs();
+    let dmax = (a.metrics.max_abs_error - b.metrics.max_abs_error).abs();
+    println!(
+        "{} cycles over serial in {took:?}: max|Δy| {dy:.2e} µm, max|Δu| {du:.2e} V, \
+         rms e {:.6} vs {:.6} µm (Δ {drms:.2e}), max|e| {:.6} vs {:.6} µm (Δ {dmax:.2e})",
+        rec_a.records.len(),
+        a.metrics.rms_error,
+        b.metrics.rms_error,
+        a.metrics.max_abs_error,
+        b.metrics.max_abs_error
+    );
+    assert!(dy <= QUANTISATION_TOL_UM, "max|Δy| = {dy}");
+    assert!(drms <= QUANTISATION_TOL_UM && dmax <= QUANTISATION_TOL_UM);
+    // Not identical bit for bit: the wire's quantisation is really there.
+    assert!(dy > 0.0);
+    // And the loop tracks (a broken chain could agree on a diverged loop): integral
+    // action only, at 1 kHz, leaves about 2 µm on a 10 Hz sine.
+    assert!(a.metrics.max_abs_error < 2.5, "{:?}", a.metrics);
+}
+
+struct Faulted {
+    out: hil_daemon::cycle::RunOutcome,
+    log: String,
+    driver: String,
+}
+
+/// A lockstep run of 600 cycles through a chain whose emulator injects `inject`; misses
+/// fall back to the safe output.
+fn run_faulted(tag: &str, inject: &str, budget_us: u64, peer_lost_after: u32) -> Faulted {
+    let rig = rig(tag);
+    let mut chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        inject,
+        |dev| daq_config(&rig, dev, budget_us, 1000),
+        false,
+    );
+    let text = experiment(
+        "lockstep",
+        0.6,
+        &format!(
+            "lockstep_timeout_ms = 3000.0\non_missed_sample = \"safe\"\npeer_lost_after = {peer_lost_after}"
+        ),
+    );
+    let exp = Experiment::parse(&text, "test").unwrap();
+    let (out, _) = run_over_iceoryx2(&rig, &exp);
+    std::thread::sleep(Duration::from_millis(200));
+    let log = chain.emulator_log();
+    assert!(chain.driver_alive(), "the driver survives every line fault");
+    let driver = chain.stop_driver();
+    println!(
+        "{inject}: end {:?}, {} missed, status seen 0x{:x}\ndriver: {driver}\nemulator log:\n{log}",
+        out.end, out.missed_samples, out.io_status_seen
+    );
+    Faulted { out, log, driver }
+}
+
+/// A safe output applied between two live stretches: the fault's own safe state.
+fn safe_in_the_middle(log: &str) -> bool {
+    let t = emulator_transitions(log);
+    t.windows(3).any(|w| !w[0].1 && w[1].1 && !w[2].1)
+}
+
+// The emulator's replies: 1 = CONFIGURE at open, 2 = SAFE at start, 3 = CONFIGURE at
+// BEGIN, 4 = SAFE, 5 = first sample; from 6 on the loop alternates sample (even) and
+// apply (odd).
+
+#[test]
+fn a_corrupted_reply_is_a_counted_fault_a_missed_sample_and_a_safe_output() {
+    let _one = one_at_a_time();
+    let f = run_faulted("daq-corrupt", "corrupt@102", 200_000, 1000);
+    assert_eq!(f.out.end, EndReason::Completed);
+    assert_eq!(f.out.missed_samples, 1);
+    assert_ne!(f.out.io_status_seen & STATUS_DEVICE_FAULT, 0);
+    assert!(safe_in_the_middle(&f.log), "{}", f.log);
+    assert!(f.driver.contains("bad_frames: 1"), "{}", f.driver);
+}
+
+#[test]
+fn a_truncated_reply_is_a_counted_fault_and_a_safe_output() {
+    let _one = one_at_a_time();
+    let f = run_faulted("daq-trunc", "truncate@102", 200_000, 1000);
+    assert_eq!(f.out.end, EndReason::Completed);
+    assert_eq!(f.out.missed_samples, 1);
+    assert_ne!(f.out.io_status_seen & STATUS_DEVICE_FAULT, 0);
+    assert!(safe_in_the_middle(&f.log), "{}", f.log);
+    assert!(f.driver.contains("timeouts: 1"), "{}", f.driver);
+}
+
+#[test]
+fn a_duplicated_reply_is_counted_and_costs_no_sample() {
+    let _one = one_at_a_time();
+    let f = run_faulted("daq-dup", "duplicate@102", 200_000, 1000);
+    assert_eq!(f.out.end, EndReason::Completed);
+    assert_eq!(f.out.missed_samples, 0);
+    assert!(f.driver.contains("stale: 1"), "{}", f.driver);
+    assert!(f.driver.contains("faults: 1,"), "{}", f.driver);
+}
+
+#[test]
+fn a_stalled_board_costs_samples_goes_safe_and_the_loop_recovers() {
+    let _one = one_at_a_time();
+    let f = run_faulted("daq-stall", "stall@102:1500", 200_000, 1000);
+    assert_eq!(f.out.end, EndReason::Completed);
+    assert!(f.out.missed_samples >= 2, "{}", f.out.missed_samples);
+    assert_ne!(f.out.io_status_seen & STATUS_DEVICE_FAULT, 0);
+    assert!(safe_in_the_middle(&f.log), "{}", f.log);
+}
+
+#[test]
+fn a_vanished_port_ends_the_run_safe_and_the_next_start_is_refused_at_once() {
+    let _one = one_at_a_time();
+    let rig = rig("daq-vanish");
+    let mut chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        "vanish@102",
+        |dev| daq_config(&rig, dev, 200_000, 1000),
+        false,
+    );
+    let text = experiment(
+        "lockstep",
+        0.6,
+        "lockstep_timeout_ms = 3000.0\non_missed_sample = \"safe\"\npeer_lost_after = 5",
+    );
+    let exp = Experiment::parse(&text, "test").unwrap();
+    let (out, _) = run_over_iceoryx2(&rig, &exp);
+    assert!(matches!(out.end, EndReason::PeerLost(_)), "{:?}", out.end);
+    assert_eq!(
+        out.cycles_to_safe,
+        Some(0),
+        "safe in the very cycle of the first miss"
+    );
+    assert_ne!(out.io_status_seen & STATUS_DEVICE_FAULT, 0);
+    // The board is gone: the next experiment is refused with a fault, not left hanging.
+    let mut prep = exp.prepare().unwrap();
+    let ep = hil_exchange::Endpoint::new(&rig, "test-daemon-2").unwrap();
+    let mut link = hil_exchange::DaemonLink::open_daemon(&ep).unwrap();
+    let again = run_with(&mut link, &mut prep, &mut hil_daemon::cycle::NoObserver);
+    assert!(
+        matches!(again.end, EndReason::IoFault(_)),
+        "{:?}",
+        again.end
+    );
+    assert!(chain.driver_alive());
+    let driver = chain.stop_driver();
+    println!(
+        "vanish: {:?} then {:?}\ndriver: {driver}",
+        out.end, again.end
+    );
+    assert!(driver.contains("device_errors: 1"), "{driver}");
+}
