@@ -2,7 +2,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Parser;
 use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
 
@@ -90,15 +90,17 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
             let report = |b: &SerialBackend| format!("line {:?}", b.stats());
             run(&config, &args, backend, stop, report)
         }
-        BackendKind::Comedi => comedi(&config),
+        BackendKind::Comedi => {
+            let table = config.comedi.clone().context("no [comedi] table")?;
+            let settings = crate::comedi::ComediSettings::from_driver_table(
+                &table,
+                &config.card_safe_volts(),
+            )?;
+            let backend = crate::comedi::ComediBackend::open(&settings)?;
+            eprintln!("hil-daq: {}", backend.info());
+            run(&config, &args, backend, stop, |_| String::new())
+        }
     }
-}
-
-fn comedi(_config: &DaqConfig) -> Result<()> {
-    bail!(
-        "backend = \"comedi\": this build has no comedi backend yet (it is developed \
-         separately); use backend = \"serial\""
-    )
 }
 
 fn run<B: Backend>(

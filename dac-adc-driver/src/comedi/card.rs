@@ -449,3 +449,29 @@ impl Drop for ComediBackend {
         }
     }
 }
+
+impl std::fmt::Display for DeviceInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "comedi {} ({} / {}): AO subdevice {}",
+            self.device, self.driver, self.board, self.ao_subdevice
+        )?;
+        for (ch, conv) in &self.outputs {
+            write!(
+                f,
+                " ch{} [{}, {}] V {}",
+                ch.channel, ch.range.min, ch.range.max, conv.source
+            )?;
+        }
+        write!(f, "; AI subdevice {}", self.ai_subdevice)?;
+        for (ch, conv) in &self.inputs {
+            write!(
+                f,
+                " ch{} [{}, {}] V {}",
+                ch.channel, ch.range.min, ch.range.max, conv.source
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -154,6 +154,35 @@ impl ComediSettings {
         Ok(())
     }
 
+    /// From the driver configuration's `[comedi]` table. The driver owns the safe values
+    /// (its `[[output]] safe`, as card volts `card_safe_volts`), so the table must not set
+    /// `safe_volts`; outputs beyond the mapped ones are held at 0 V.
+    pub fn from_driver_table(
+        table: &toml::Table,
+        card_safe_volts: &[f64],
+    ) -> Result<Self, ComediError> {
+        let mut s: ComediSettings =
+            toml::Value::Table(table.clone())
+                .try_into()
+                .map_err(|e: toml::de::Error| ComediError::Settings {
+                    field: "table",
+                    reason: e.message().to_string(),
+                })?;
+        if !s.safe_volts.is_empty() {
+            return Err(ComediError::Settings {
+                field: "safe_volts",
+                reason:
+                    "the driver takes its safe values from [[output]] safe; remove safe_volts here"
+                        .into(),
+            });
+        }
+        s.safe_volts = (0..s.ao_channels.len())
+            .map(|i| card_safe_volts.get(i).copied().unwrap_or(0.0))
+            .collect();
+        s.validate()?;
+        Ok(s)
+    }
+
     /// The safe voltage of output `i`.
     pub fn safe_volts_of(&self, i: usize) -> f64 {
         self.safe_volts.get(i).copied().unwrap_or(0.0)
@@ -179,6 +208,23 @@ mod tests {
         assert_eq!(s.ao_subdevice, None);
         s.validate().unwrap();
         assert_eq!(s.safe_volts_of(1), -0.5);
+    }
+
+    #[test]
+    fn the_driver_table_takes_safe_values_from_the_output_map() {
+        let t: toml::Table = toml::from_str("ao_channels = [4, 5, 6]\nai_channels = [1]").unwrap();
+        let s = ComediSettings::from_driver_table(&t, &[0.25, -1.0]).unwrap();
+        assert_eq!(s.safe_volts, vec![0.25, -1.0, 0.0]);
+        let t: toml::Table = toml::from_str("safe_volts = [1.0]").unwrap();
+        let e = ComediSettings::from_driver_table(&t, &[0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("[comedi] safe_volts:"), "{e}");
+        let t: toml::Table = toml::from_str("devise = \"/dev/comedi1\"").unwrap();
+        let e = ComediSettings::from_driver_table(&t, &[0.0])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("devise"), "{e}");
     }
 
     #[test]
