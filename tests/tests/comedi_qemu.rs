@@ -301,9 +301,92 @@ dmesg | grep -i comedi
 ls -l /dev/comedi*
 HIL_QEMU_GUEST=1 RUST_BACKTRACE=1 /bin/comedi_qemu --ignored --exact guest_selftest --nocapture --test-threads=1
 echo "HIL-QEMU selftest exit $?"
+# The short closed loop: daemon <-> hil daq <-> comedi_test, over iceoryx2 in /dev/shm.
+hil daq --config /etc/daq.toml > /tmp/daq.log 2>&1 &
+DAQ=$!
+sleep 1
+hil daemon --rig qemu --no-rt --output-dir /tmp/runs --once /etc/loop.toml > /tmp/summary.json 2> /tmp/daemon.log
+echo "HIL-QEMU loop exit $?"
+kill -INT $DAQ
+wait $DAQ
+echo "HIL-QEMU daq exit $?"
+cat /tmp/daemon.log /tmp/daq.log
+echo "HIL-QEMU SUMMARY BEGIN"
+cat /tmp/summary.json
+echo "HIL-QEMU SUMMARY END"
 echo "HIL-QEMU: done at $(cut -d' ' -f1 /proc/uptime) s"
 poweroff -f
 "#;
+
+/// The driver on comedi_test: one ±10 V output looped back to one input read as a
+/// 10 µm/V sensor, so the "stage" is a static gain of 10 µm/V.
+const DAQ_TOML: &str = r#"
+rig = "qemu"
+backend = "comedi"
+[comedi]
+device = "/dev/comedi0"
+ao_channels = [0]
+ai_channels = [0]
+[watchdog]
+cycles = 1000
+watch_daemon_node = true
+[[output]]
+channel = 0
+volts_per_unit = 1.0
+offset_v = 0.0
+min = -10.0
+max = 10.0
+safe = 0.0
+[[input]]
+channel = 0
+um_per_volt = 10.0
+offset_um = 0.0
+"#;
+
+/// The same stage for plant-sim: 10 µm/V behind a 1e7 rad/s pole (a plant needs degree
+/// ≥ 1), which at 1 kHz is a static gain to double precision.
+const SIM_TOML: &str = r#"
+rig = "qemu-host"
+[plant]
+kind = "linear-tf"
+num = [1.0e8]
+den = [1.0, 1.0e7]
+[io]
+safe_output = 0.0
+output_min = -10.0
+output_max = 10.0
+"#;
+
+/// Integral action only (no feedforward; no inverse when none is given), so the tracking depends on the
+/// feedback really passing through the card: about 12 % error on a 10 Hz sine (the
+/// loop settles in ~2 ms, so 0.5 s with the last 3 periods evaluated is steady state).
+const LOOP_TOML: &str = r#"
+name = "qemu-comedi-loop"
+mode = "lockstep"
+rate_hz = 1000.0
+duration_s = 0.5
+seed = 1
+lockstep_timeout_ms = 5000.0
+[evaluation]
+last_periods = 3.0
+[limits]
+safe_output = 0.0
+output_min = -10.0
+output_max = 10.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = 10.0
+[controller]
+kind = "linear"
+num = [50.0]
+den = [1.0, 0.0]
+feedforward_gain = 0.0
+"#;
+
+/// 16 bits over ±10 V: 0.305 mV per code, 3 nm through the 10 µm/V sensor, on both the
+/// output and the input. Allow 10 codes' worth for their effect through the loop.
+const QUANTISATION_TOL_UM: f64 = 10.0 * 20.0 / 65535.0 * 10.0;
 
 #[test]
 fn comedi_backend_selftest_in_qemu() {
@@ -345,12 +428,23 @@ fn comedi_backend_selftest_in_qemu() {
     cpio.file("init", 0o755, INIT.as_bytes());
     cpio.file("bin/busybox", 0o755, &std::fs::read(&busybox).unwrap());
     cpio.file("bin/comedi_qemu", 0o755, &stripped(&me, &scratch));
+    let hil = hil_tests::hil_binary();
+    cpio.file("bin/hil", 0o755, &stripped(&hil, &scratch));
+    cpio.file("etc/daq.toml", 0o644, DAQ_TOML.as_bytes());
+    cpio.file("etc/loop.toml", 0o644, LOOP_TOML.as_bytes());
+    cpio.file("etc/passwd", 0o644, b"root:x:0:0:root:/:/bin/sh\n");
+    cpio.file("etc/group", 0o644, b"root:x:0:\n");
     let comedi_ko = find_module(&comedi_dir, "comedi").unwrap();
     let test_ko = find_module(&comedi_dir.join("drivers"), "comedi_test").unwrap();
     cpio.file("modules/comedi.ko", 0o644, &module_bytes(&comedi_ko));
     cpio.file("modules/comedi_test.ko", 0o644, &module_bytes(&test_ko));
     let mut libs = std::collections::BTreeSet::new();
-    for bin in [busybox.as_path(), me.as_path(), comedilib.as_path()] {
+    for bin in [
+        busybox.as_path(),
+        me.as_path(),
+        hil.as_path(),
+        comedilib.as_path(),
+    ] {
         libs.extend(shared_libs(bin));
     }
     libs.insert(comedilib.clone());
@@ -369,7 +463,7 @@ fn comedi_backend_selftest_in_qemu() {
         libs.len()
     );
     let mut child = Command::new(&qemu)
-        .args(["-accel", "tcg", "-m", "1024", "-smp", "1"])
+        .args(["-accel", "tcg", "-m", "1024", "-smp", "2"])
         .args([
             "-nodefaults",
             "-no-user-config",
@@ -419,5 +513,46 @@ fn comedi_backend_selftest_in_qemu() {
     assert!(
         text.contains("HIL-QEMU SELFTEST PASS") && text.contains("HIL-QEMU selftest exit 0"),
         "the comedi self-test did not pass in the guest (log above)"
+    );
+
+    // The closed loop, against the same experiment on plant-sim's static 10 µm/V stage.
+    assert!(
+        text.contains("HIL-QEMU loop exit 0"),
+        "the closed loop in the guest failed (log above)"
+    );
+    assert!(
+        text.contains("HIL-QEMU daq exit 0"),
+        "hil daq did not stop cleanly (log above)"
+    );
+    let json = text
+        .split("HIL-QEMU SUMMARY BEGIN")
+        .nth(1)
+        .and_then(|t| t.split("HIL-QEMU SUMMARY END").next())
+        .expect("summary in the guest log");
+    let s: serde_json::Value = serde_json::from_str(json.trim()).expect("summary JSON");
+    let exp = hil_daemon::experiment::Experiment::parse(LOOP_TOML, "loop").unwrap();
+    let (sim, _) = hil_tests::run_in_process(SIM_TOML, &exp);
+    let guest_rms = s["tracking"]["rms_error"].as_f64().unwrap();
+    let guest_max = s["tracking"]["max_abs_error"].as_f64().unwrap();
+    println!(
+        "closed loop in the guest: {} of {} cycles, {} missed, io {}; rms e {guest_rms:.4} µm (plant-sim {:.4}), max|e| {guest_max:.4} µm (plant-sim {:.4}), tolerance {QUANTISATION_TOL_UM:.3} µm",
+        s["cycles_done"], s["cycles_planned"], s["missed_samples"], s["io_source"],
+        sim.metrics.rms_error, sim.metrics.max_abs_error
+    );
+    assert_eq!(s["end"]["reason"], "completed", "{s}");
+    assert_eq!(s["fault"], false, "{s}");
+    assert_eq!(s["missed_samples"], 0, "{s}");
+    assert_eq!(s["cycles_done"], s["cycles_planned"], "{s}");
+    assert!(
+        s["io_source"].as_str().unwrap().starts_with("comedi:"),
+        "{s}"
+    );
+    assert!(
+        (guest_rms - sim.metrics.rms_error).abs() <= QUANTISATION_TOL_UM,
+        "{s}"
+    );
+    assert!(
+        (guest_max - sim.metrics.max_abs_error).abs() <= QUANTISATION_TOL_UM,
+        "{s}"
     );
 }

@@ -150,6 +150,8 @@ pub struct ComediBackend {
     ao_at: usize,
     gtod_at: usize,
     ai_at: usize,
+    /// Cycles whose GTOD fell outside the call by the clocks (stamp clamped into it).
+    stamps_clamped: u64,
     // Declared last so it is dropped after the buffers' users are done (Drop writes safe).
     dev: Device,
 }
@@ -330,6 +332,7 @@ impl ComediBackend {
             ao_at,
             gtod_at,
             ai_at,
+            stamps_clamped: 0,
             dev,
         };
         b.write_safe().map_err(|e| ComediError::Device {
@@ -352,6 +355,12 @@ impl ComediBackend {
     /// The ADC code read for input `i` by the last cycle.
     pub fn last_raw_input(&self, i: usize) -> u32 {
         self.cycle.data.get(self.ai_at + i)
+    }
+
+    /// Cycles whose GTOD did not lie within the call's CLOCK_MONOTONIC interval when
+    /// converted (a realtime clock step or a broken stamp); their stamp was clamped into it.
+    pub fn stamps_clamped(&self) -> u64 {
+        self.stamps_clamped
     }
 
     /// The open device (for the self-test's library cross-checks).
@@ -406,14 +415,22 @@ impl Backend for ComediBackend {
                 }
             }
         }
+        // INSN_GTOD is CLOCK_REALTIME in µs; the contract wants CLOCK_MONOTONIC. Only the
+        // GTOD's distance from a realtime reading taken just before the call is used, added
+        // to the monotonic reading taken with it, so a realtime step between cycles cannot
+        // move the stamp; the result is kept inside the call (vDSO reads, no syscall).
+        let mono_before = clock_ns(libc::CLOCK_MONOTONIC);
+        let real_before = clock_ns(libc::CLOCK_REALTIME);
         self.cycle.run(&self.dev)?;
-        // INSN_GTOD is CLOCK_REALTIME in µs; the contract wants CLOCK_MONOTONIC, so shift by
-        // the clocks' offset read now (both are vDSO reads, no syscall).
-        let mono = clock_ns(libc::CLOCK_MONOTONIC);
-        let real = clock_ns(libc::CLOCK_REALTIME);
+        let mono_after = clock_ns(libc::CLOCK_MONOTONIC);
         let sec = i128::from(self.cycle.data.get(self.gtod_at));
         let usec = i128::from(self.cycle.data.get(self.gtod_at + 1));
-        let sampled = sec * 1_000_000_000 + usec * 1_000 - (real - mono);
+        let estimate = mono_before + (sec * 1_000_000_000 + usec * 1_000 - real_before);
+        // GTOD truncates to whole µs: up to 1 µs early is normal, not a disagreement.
+        if estimate < mono_before - 1_000 || estimate > mono_after {
+            self.stamps_clamped += 1;
+        }
+        let sampled = estimate.clamp(mono_before, mono_after.max(mono_before));
         let stamp = CycleStamp {
             sampled_ns: sampled.clamp(0, i128::from(u64::MAX)) as u64,
             card_cycle: 0,

@@ -307,6 +307,7 @@ pub fn selftest(
     let mut durations = Vec::with_capacity(opts.timed_cycles);
     let mut stamp_ok = true;
     let mut stamp_detail = String::new();
+    let clamped_before = card.stamps_clamped();
     for n in 0..opts.timed_cycles {
         for (j, v) in out.iter_mut().enumerate() {
             let phase = (n as f64 * 0.05 + j as f64).sin() * 0.5 + 0.5;
@@ -324,9 +325,8 @@ pub fn selftest(
         durations.push(dt.as_secs_f64() * 1e6);
         match res {
             Ok(stamp) => {
-                // GTOD has µs resolution and comes through CLOCK_REALTIME: allow 1 ms of slew.
                 let s = stamp.sampled_ns as i128;
-                if s < before - 1_000_000 || s > after + 1_000_000 {
+                if s < before || s > after {
                     stamp_ok = false;
                     stamp_detail = format!(
                         "cycle {n}: sampled at {s} ns, call ran {before}..{after} ns (CLOCK_MONOTONIC)"
@@ -340,15 +340,25 @@ pub fn selftest(
         }
     }
     if !durations.is_empty() {
-        r.push(
-            format!("{} timed cycles with GTOD stamps", opts.timed_cycles),
-            stamp_ok,
-            if stamp_ok {
-                "every stamp lies within its call (±1 ms)".to_string()
+        // A GTOD decoded wrongly (fields swapped, wrong unit) lands outside nearly every
+        // call; a clock step now and then (NTP, or a VM's clocksource settling) only once.
+        let clamped = card.stamps_clamped() - clamped_before;
+        let status = if !stamp_ok || clamped * 10 > opts.timed_cycles as u64 {
+            Status::Fail
+        } else if clamped > 0 {
+            Status::Warn
+        } else {
+            Status::Pass
+        };
+        r.checks.push(Check {
+            name: format!("{} timed cycles with GTOD stamps", opts.timed_cycles),
+            status,
+            detail: if stamp_ok {
+                format!("every stamp within its call; {clamped} GTOD readings disagreed with CLOCK_MONOTONIC by more than the call and were clamped")
             } else {
                 stamp_detail
             },
-        );
+        });
         durations.sort_by(f64::total_cmp);
         let q = |p: f64| durations[((durations.len() - 1) as f64 * p).round() as usize];
         r.cycle_us = Some([q(0.0), q(0.5), q(0.99), q(1.0)]);
