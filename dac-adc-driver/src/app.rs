@@ -37,6 +37,10 @@ struct Args {
     /// Print the effective configuration and exit.
     #[arg(long)]
     print_config: bool,
+    /// Run the card's self-test instead of serving (comedi: AO patterns read back on AI,
+    /// wired AO k to AI k of the [comedi] channel lists); exit status 0 when it passes.
+    #[arg(long)]
+    selftest: bool,
 }
 
 /// Runs the program with `args` (program name first); returns the exit status.
@@ -74,6 +78,9 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     // Before anything can fail half-way: a signal from here on ends in the safe state.
     let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
     match config.backend {
+        BackendKind::Serial if args.selftest => {
+            anyhow::bail!("--selftest is for backend = \"comedi\"")
+        }
         BackendKind::Serial => {
             let s = config.serial.clone().context("no [serial] table")?;
             let (_, inputs) = config.card_channels();
@@ -96,6 +103,12 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
                 &table,
                 &config.card_safe_volts(),
             )?;
+            if args.selftest {
+                let report = crate::comedi::selftest(&settings, &Default::default())?;
+                println!("{report}");
+                anyhow::ensure!(report.passed(), "the comedi self-test failed");
+                return Ok(());
+            }
             let backend = crate::comedi::ComediBackend::open(&settings)?;
             eprintln!("hil-daq: {}", backend.info());
             run(&config, &args, backend, stop, |_| String::new())

@@ -301,6 +301,8 @@ dmesg | grep -i comedi
 ls -l /dev/comedi*
 HIL_QEMU_GUEST=1 RUST_BACKTRACE=1 /bin/comedi_qemu --ignored --exact guest_selftest --nocapture --test-threads=1
 echo "HIL-QEMU selftest exit $?"
+hil daq --config /etc/daq.toml --selftest
+echo "HIL-QEMU hil daq --selftest exit $?"
 # The short closed loop: daemon <-> hil daq <-> comedi_test, over iceoryx2 in /dev/shm.
 hil daq --config /etc/daq.toml > /tmp/daq.log 2>&1 &
 DAQ=$!
@@ -513,6 +515,11 @@ fn comedi_backend_selftest_in_qemu() {
     assert!(
         text.contains("HIL-QEMU SELFTEST PASS") && text.contains("HIL-QEMU selftest exit 0"),
         "the comedi self-test did not pass in the guest (log above)"
+    );
+
+    assert!(
+        text.contains("HIL-QEMU hil daq --selftest exit 0"),
+        "hil daq --selftest did not pass in the guest (log above)"
     );
 
     // The closed loop, against the same experiment on plant-sim's static 10 µm/V stage.
