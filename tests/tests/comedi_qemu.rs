@@ -10,7 +10,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hil_daq::comedi::{selftest, Aref, ComediSettings, SelftestOptions};
+use hil_daq::comedi::{selftest, Aref, ComediBackend, ComediSettings, SelftestOptions};
+use hil_daq::{Backend, BackendError};
+use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator::new();
 
 const GUEST_ENV: &str = "HIL_QEMU_GUEST";
 const BOOT_TIMEOUT: Duration = Duration::from_secs(300);
@@ -29,6 +34,40 @@ fn guest_run(label: &str, s: &ComediSettings) -> bool {
             false
         }
     }
+}
+
+/// `cycle` allocates nothing, neither on the good path nor on an out-of-range fault.
+fn cycles_do_not_allocate(s: &ComediSettings) -> bool {
+    assert!(is_installed());
+    let mut card = match ComediBackend::open(s) {
+        Ok(c) => c,
+        Err(e) => {
+            println!("cannot open for the allocation check: {e}");
+            return false;
+        }
+    };
+    let n = card.channels();
+    let mut out = vec![0.0; n.outputs];
+    let mut inp = vec![0.0; n.inputs];
+    let mut oor = 0;
+    let (ok, counts) = count_in_this_thread(|| {
+        let mut ok = true;
+        for k in 0..1000 {
+            out[0] = if k % 100 == 99 {
+                12.0
+            } else {
+                (k as f64 * 0.01).sin() * 5.0
+            };
+            match card.cycle(&out, &mut inp) {
+                Ok(_) => {}
+                Err(BackendError::OutOfRange { .. }) => oor += 1,
+                Err(_) => ok = false,
+            }
+        }
+        ok
+    });
+    println!("1000 cycles ({oor} out of range): {counts:?}");
+    ok && oor == 10 && counts.is_zero()
 }
 
 /// Runs inside the qemu guest only (the host test below starts it there).
@@ -102,9 +141,10 @@ fn guest_selftest() {
             Err(e) => println!("refused as it should be: {e}"),
         }
     }
-    let pass = ok_wide && ok_narrow && crossed_failed && refused;
+    let no_alloc = cycles_do_not_allocate(&wide);
+    let pass = ok_wide && ok_narrow && crossed_failed && refused && no_alloc;
     println!(
-        "HIL-QEMU SELFTEST {} (wide {ok_wide}, narrow {ok_narrow}, crossed map caught {crossed_failed}, bad settings refused {refused})",
+        "HIL-QEMU SELFTEST {} (wide {ok_wide}, narrow {ok_narrow}, crossed map caught {crossed_failed}, bad settings refused {refused}, cycle allocation-free {no_alloc})",
         if pass { "PASS" } else { "FAIL" }
     );
     assert!(pass);
