@@ -89,6 +89,25 @@ impl SimProcess {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+
+    /// Starts a simulator for `rig` with `config` (TOML) and further arguments (e.g.
+    /// `--priority 70`), pinned to core 0 as [`SimProcess::start`] does.
+    pub fn start_with(rig: &str, config: &str, extra: &[&str]) -> Self {
+        let p = std::env::temp_dir().join(format!("{rig}-sim.toml"));
+        std::fs::write(&p, config).unwrap();
+        let child = Command::new(hil_binary())
+            .args(["plant-sim", "--rig", rig, "--cpu", "0", "--config"])
+            .arg(&p)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("spawn hil plant-sim");
+        Self {
+            child,
+            _config: Some(tempfile::TempPath(p)),
+        }
+    }
 }
 
 impl Drop for SimProcess {
@@ -234,7 +253,12 @@ impl DaqChain {
             .arg("--log")
             .arg(&emulator_log)
             .arg("--inject")
-            .arg(inject);
+            .arg(inject)
+            .arg("--cpu")
+            .arg("0");
+        if fifo {
+            cmd.arg("--priority").arg("70");
+        }
         if let Some(p) = plant_toml {
             let cfg = dir.join("emulator.toml");
             std::fs::write(&cfg, p).unwrap();
@@ -250,9 +274,6 @@ impl DaqChain {
         while !link.exists() {
             assert!(Instant::now() < until, "the emulator made no link");
             std::thread::sleep(Duration::from_millis(10));
-        }
-        if fifo {
-            set_fifo_of(emulator.id(), 70);
         }
         let cfg = dir.join("daq.toml");
         std::fs::write(&cfg, daq_toml(&link)).unwrap();
@@ -329,14 +350,6 @@ impl Drop for DaqChain {
         let _ = self.emulator.wait();
         let _ = std::fs::remove_dir_all(&self.dir);
     }
-}
-
-fn set_fifo_of(pid: u32, priority: i32) {
-    let param = libc::sched_param {
-        sched_priority: priority,
-    };
-    // SAFETY: valid pointer to a live sched_param; failure leaves the policy unchanged.
-    unsafe { libc::sched_setscheduler(pid as i32, libc::SCHED_FIFO, &param) };
 }
 
 /// Entries of an emulator log: (CLOCK_MONOTONIC ns, outputs safe).

@@ -246,3 +246,176 @@ fn a_vanished_port_ends_the_run_safe_and_the_next_start_is_refused_at_once() {
     );
     assert!(driver.contains("device_errors: 1"), "{driver}");
 }
+
+fn us(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or(f64::NAN) / 1000.0
+}
+
+/// Realtime 1 kHz for 10 s, once against plant-sim and once through the serial chain,
+/// each with the real daemon (SCHED_FIFO where privileged). Prints both exchange
+/// latency distributions and the extra latency of the serial hop; compares tracking
+/// where neither run lost a sample (a missed sample changes the trajectory).
+#[test]
+fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
+    let _one = one_at_a_time();
+    let fifo = may_use_fifo();
+    let prio: &[&str] = if fifo { &["--priority", "70"] } else { &[] };
+    let text = experiment(
+        "realtime",
+        10.0,
+        "peer_lost_after = 50\nreply_timeout_fraction = 0.8",
+    );
+    let run = |rig: &str, tag: &str| {
+        let (code, s, err) =
+            DaemonOnce::start(rig, tag, &text, fifo).wait(Duration::from_secs(120));
+        assert_eq!(code, 0, "{tag}: {s}\n{err}");
+        assert_eq!(s["end"]["reason"], "completed", "{tag}: {s}");
+        s
+    };
+    let rig_sim = rig("rt-sim");
+    let sim = SimProcess::start_with(&rig_sim, &sim_config(&rig_sim), prio);
+    std::thread::sleep(Duration::from_millis(500));
+    let a = run(&rig_sim, "sim");
+    drop(sim);
+    let rig_daq = rig("rt-daq");
+    let mut chain = DaqChain::start(
+        &rig_daq,
+        Some(PLANT),
+        "",
+        |dev| daq_config(&rig_daq, dev, 700, 100),
+        fifo,
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let b = run(&rig_daq, "daq");
+    let driver = chain.stop_driver();
+    println!("driver: {driver}");
+    let row = |name: &str, s: &serde_json::Value| {
+        let x = &s["timing"]["exchange"];
+        println!(
+            "{name:<10} exchange p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>8.1} µs | missed {} overruns {} | rms e {:.6} µm  max|e| {:.6} µm",
+            us(&x["p50"]), us(&x["p99"]), us(&x["max"]),
+            s["missed_samples"], s["overruns"],
+            s["tracking"]["rms_error"].as_f64().unwrap(),
+            s["tracking"]["max_abs_error"].as_f64().unwrap()
+        );
+    };
+    row("plant-sim", &a);
+    row("serial", &b);
+    let (xa, xb) = (&a["timing"]["exchange"], &b["timing"]["exchange"]);
+    println!(
+        "serial hop adds: p50 {:+.1} µs, p99 {:+.1} µs, max {:+.1} µs",
+        us(&xb["p50"]) - us(&xa["p50"]),
+        us(&xb["p99"]) - us(&xa["p99"]),
+        us(&xb["max"]) - us(&xa["max"])
+    );
+    assert_eq!(
+        b["io_source"].as_str().unwrap_or("").split(':').next(),
+        Some("serial")
+    );
+    let clean = |s: &serde_json::Value| s["missed_samples"] == 0 && s["overruns"] == 0;
+    if clean(&a) && clean(&b) {
+        for key in ["rms_error", "max_abs_error"] {
+            let (p, q) = (
+                a["tracking"][key].as_f64().unwrap(),
+                b["tracking"][key].as_f64().unwrap(),
+            );
+            assert!(
+                (p - q).abs() <= QUANTISATION_TOL_UM,
+                "{key}: plant-sim {p}, serial {q}"
+            );
+        }
+        println!("tracking equal within {QUANTISATION_TOL_UM} µm");
+    } else {
+        println!("tracking not compared sample for sample: a run lost samples or deadlines");
+        // Still the same loop: within a tenth of a micrometre of error.
+        let (p, q) = (
+            a["tracking"]["rms_error"].as_f64().unwrap(),
+            b["tracking"]["rms_error"].as_f64().unwrap(),
+        );
+        assert!((p - q).abs() < 0.1, "rms e: plant-sim {p}, serial {q}");
+    }
+}
+
+/// The daemon killed with SIGKILL under live outputs: the driver's watchdog (10 periods
+/// = 10 ms here) drives them safe; a restarted daemon runs again through the same
+/// driver process.
+#[test]
+fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
+    let _one = one_at_a_time();
+    let fifo = may_use_fifo();
+    let rig = rig("daq-kill");
+    let mut chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        "",
+        |dev| daq_config(&rig, dev, 700, 10),
+        fifo,
+    );
+    let long = experiment(
+        "realtime",
+        30.0,
+        "peer_lost_after = 50\nreply_timeout_fraction = 0.8",
+    );
+    let mut daemon = DaemonOnce::start(&rig, "first", &long, fifo);
+    let until = Instant::now() + Duration::from_secs(30);
+    while !chain.emulator_log().contains("state=live") {
+        assert!(
+            Instant::now() < until,
+            "the loop never started: {}",
+            chain.emulator_log()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(1000));
+    let t_kill = hil_rt::monotonic_ns();
+    daemon.kill9();
+    let until = Instant::now() + Duration::from_secs(10);
+    let t_safe = loop {
+        let after: Vec<_> = emulator_transitions(&chain.emulator_log())
+            .into_iter()
+            .filter(|&(t, safe)| safe && t > t_kill)
+            .collect();
+        if let Some(&(t, _)) = after.first() {
+            break t;
+        }
+        assert!(
+            Instant::now() < until,
+            "outputs never went safe: {}",
+            chain.emulator_log()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    println!(
+        "SIGKILL → safe output on the board: {:.2} ms (watchdog configured at 10 periods = 10 ms)",
+        (t_safe - t_kill) as f64 * 1e-6
+    );
+    let last_live_before = emulator_transitions(&chain.emulator_log())
+        .into_iter()
+        .filter(|&(t, safe)| !safe && t > t_kill && t < t_safe)
+        .count();
+    assert_eq!(last_live_before, 0);
+    assert!(chain.driver_alive(), "the driver outlives the daemon");
+
+    let short = experiment(
+        "realtime",
+        2.0,
+        "peer_lost_after = 50\nreply_timeout_fraction = 0.8",
+    );
+    let (code, s, err) =
+        DaemonOnce::start(&rig, "second", &short, fifo).wait(Duration::from_secs(60));
+    assert_eq!(code, 0, "{s}\n{err}");
+    assert_eq!(s["end"]["reason"], "completed", "{s}");
+    assert!(
+        emulator_transitions(&chain.emulator_log())
+            .iter()
+            .any(|&(t, safe)| !safe && t > t_safe),
+        "live again after the restart"
+    );
+    assert!(chain.driver_alive());
+    let driver = chain.stop_driver();
+    println!(
+        "second run: {} cycles, {} missed\ndriver: {driver}",
+        s["cycles_done"], s["missed_samples"]
+    );
+    assert!(driver.contains("watchdog_trips: 1,"), "{driver}");
+}

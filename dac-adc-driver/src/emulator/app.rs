@@ -31,6 +31,13 @@ struct Args {
     /// Faults to inject, e.g. `corrupt@100,stall@200:50,vanish@300` (reply numbers).
     #[arg(long, default_value = "")]
     inject: String,
+    /// Pin to this core: put it beside hil-daq, off the daemon's core, or a spinning
+    /// SCHED_FIFO daemon starves the board its driver is waiting for.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority (as hil-daq's), memory locked.
+    #[arg(long)]
+    priority: Option<i32>,
     /// Print the effective configuration and exit.
     #[arg(long)]
     print_config: bool,
@@ -88,6 +95,15 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{origin}: [plant]: {e}"))?;
     let injections = Injection::parse_list(&args.inject)?;
     let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
+    if args.cpu.is_some() || args.priority.is_some() {
+        hil_rt::apply_current_thread(&hil_rt::RtRequest {
+            cpu: args.cpu,
+            priority: args.priority,
+            lock_memory: args.priority.is_some(),
+            ..Default::default()
+        })
+        .context("real-time setup")?;
+    }
 
     let pty = nix::pty::openpty(None, None).context("openpty")?;
     let slave_name = nix::unistd::ttyname(&pty.slave).context("ttyname of the pty")?;
@@ -136,6 +152,7 @@ fn log_change(
     board: &Board,
     why: Change,
     was_safe: bool,
+    t_ns: u64,
 ) {
     let Some(l) = log.as_mut() else { return };
     // Transitions only: a line per applied sample would dwarf the events asked about.
@@ -145,8 +162,7 @@ fn log_change(
     let state = if board.outputs_safe() { "safe" } else { "live" };
     let _ = writeln!(
         l,
-        "t_ns={} cycle={} state={state} why={why:?} out_uv={:?}",
-        hil_rt::monotonic_ns(),
+        "t_ns={t_ns} cycle={} state={state} why={why:?} out_uv={:?}",
         board.cycle(),
         board.applied()
     );
@@ -185,7 +201,7 @@ fn serve_line(
         }
         let was_safe = board.outputs_safe();
         if board.tick(now) {
-            log_change(log, board, Change::Watchdog, was_safe);
+            log_change(log, board, Change::Watchdog, was_safe, now);
         }
         let wait_ns = board
             .watchdog_due()
@@ -231,9 +247,9 @@ fn serve_line(
             };
             let was_safe = board.outputs_safe();
             let (reply, change) = board.handle(&cmd, hil_rt::monotonic_ns());
-            if let Some(why) = change {
-                log_change(log, board, why, was_safe);
-            }
+            // The log's time is when the outputs changed; it is written after the reply
+            // has gone, so file I/O never delays an answer.
+            let changed_at = hil_rt::monotonic_ns();
             replies += 1;
             let len = encode_reply(&reply, &mut wire);
             let fault = injections.iter().find(|i| i.at == replies).map(|i| i.fault);
@@ -263,6 +279,9 @@ fn serve_line(
                         let _ = writeln!(l, "t_ns={} stall ms={ms}", hil_rt::monotonic_ns());
                         let _ = l.flush();
                     }
+                    if let Some(why) = change {
+                        log_change(log, board, why, was_safe, changed_at);
+                    }
                     // What else this chunk held is lost, as bytes overrun in a stalled UART.
                     break;
                 }
@@ -273,6 +292,9 @@ fn serve_line(
                     }
                     return Ok(replies);
                 }
+            }
+            if let Some(why) = change {
+                log_change(log, board, why, was_safe, changed_at);
             }
         }
     }
