@@ -4,6 +4,7 @@
 
 pub mod app;
 pub mod backend;
+pub mod comedi;
 pub mod config;
 mod driver;
 pub mod emulator;
