@@ -6,6 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
 
+use crate::comedi::{ComediBackend, ComediSettings};
 use crate::serial::{SerialBackend, SerialSettings};
 use crate::{
     Backend, BackendKind, DaemonWatch, DaqConfig, Driver, DriverSettings, DEFAULT_DAQ_CONFIG,
@@ -90,15 +91,42 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
             let report = |b: &SerialBackend| format!("line {:?}", b.stats());
             run(&config, &args, backend, stop, report)
         }
-        BackendKind::Comedi => comedi(&config),
+        BackendKind::Comedi => comedi(&config, &args, stop),
     }
 }
 
-fn comedi(_config: &DaqConfig) -> Result<()> {
-    bail!(
-        "backend = \"comedi\": this build has no comedi backend yet (it is developed \
-         separately); use backend = \"serial\""
-    )
+fn comedi(
+    config: &DaqConfig,
+    args: &Args,
+    stop: &'static std::sync::atomic::AtomicBool,
+) -> Result<()> {
+    let mut settings: ComediSettings = config.comedi.clone().context("no [comedi] table")?;
+    // One source of truth for the safe state: the [[output]] safe values, in card volts.
+    let safe = config.card_safe_volts();
+    if settings.safe_volts.is_empty() {
+        settings.safe_volts = safe;
+    } else if settings.safe_volts.len() != safe.len()
+        || settings
+            .safe_volts
+            .iter()
+            .zip(&safe)
+            .any(|(a, b)| (a - b).abs() > 1e-9)
+    {
+        bail!(
+            "[comedi].safe_volts {:?} disagrees with the [[output]] safe values ({:?} V at \
+             the card); leave it out, the outputs' safe values are used",
+            settings.safe_volts,
+            safe
+        );
+    }
+    let device = settings.device.display().to_string();
+    let backend =
+        ComediBackend::open(&settings).with_context(|| format!("comedi card on {device}"))?;
+    let report = |b: &ComediBackend| {
+        let i = b.info();
+        format!("card {} ({})", i.board, i.driver)
+    };
+    run(config, args, backend, stop, report)
 }
 
 fn run<B: Backend>(

@@ -50,7 +50,7 @@ struct Raw {
     rig: Spanned<String>,
     backend: BackendKind,
     serial: Option<RawSerial>,
-    comedi: Option<toml::Table>,
+    comedi: Option<crate::comedi::ComediSettings>,
     #[serde(default)]
     watchdog: RawWatchdog,
     #[serde(default)]
@@ -193,8 +193,8 @@ pub struct DaqConfig {
     pub backend: BackendKind,
     /// The serial line (when `backend = "serial"`).
     pub serial: Option<SerialSection>,
-    /// The `[comedi]` table, handed to the comedi backend as it is.
-    pub comedi: Option<toml::Table>,
+    /// The `[comedi]` table (parsed with the rest, so its errors name their line too).
+    pub comedi: Option<crate::comedi::ComediSettings>,
     /// Outputs safe after this many periods without a frame from the daemon.
     pub watchdog_cycles: u32,
     /// Also watch the daemon's iceoryx2 node.
