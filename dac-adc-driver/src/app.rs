@@ -2,10 +2,11 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Parser;
 use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
 
+use crate::comedi::{ComediBackend, ComediSettings};
 use crate::serial::{SerialBackend, SerialSettings};
 use crate::{
     Backend, BackendKind, DaemonWatch, DaqConfig, Driver, DriverSettings, DEFAULT_DAQ_CONFIG,
@@ -78,9 +79,7 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     // Before anything can fail half-way: a signal from here on ends in the safe state.
     let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
     match config.backend {
-        BackendKind::Serial if args.selftest => {
-            anyhow::bail!("--selftest is for backend = \"comedi\"")
-        }
+        BackendKind::Serial if args.selftest => bail!("--selftest is for backend = \"comedi\""),
         BackendKind::Serial => {
             let s = config.serial.clone().context("no [serial] table")?;
             let (_, inputs) = config.card_channels();
@@ -97,23 +96,48 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
             let report = |b: &SerialBackend| format!("line {:?}", b.stats());
             run(&config, &args, backend, stop, report)
         }
-        BackendKind::Comedi => {
-            let table = config.comedi.clone().context("no [comedi] table")?;
-            let settings = crate::comedi::ComediSettings::from_driver_table(
-                &table,
-                &config.card_safe_volts(),
-            )?;
-            if args.selftest {
-                let report = crate::comedi::selftest(&settings, &Default::default())?;
-                println!("{report}");
-                anyhow::ensure!(report.passed(), "the comedi self-test failed");
-                return Ok(());
-            }
-            let backend = crate::comedi::ComediBackend::open(&settings)?;
-            eprintln!("hil-daq: {}", backend.info());
-            run(&config, &args, backend, stop, |_| String::new())
-        }
+        BackendKind::Comedi => comedi(&config, &args, stop),
     }
+}
+
+fn comedi(
+    config: &DaqConfig,
+    args: &Args,
+    stop: &'static std::sync::atomic::AtomicBool,
+) -> Result<()> {
+    let mut settings: ComediSettings = config.comedi.clone().context("no [comedi] table")?;
+    // One source of truth for the safe state: the [[output]] safe values, in card volts.
+    let safe = config.card_safe_volts();
+    if settings.safe_volts.is_empty() {
+        settings.safe_volts = safe;
+    } else if settings.safe_volts.len() != safe.len()
+        || settings
+            .safe_volts
+            .iter()
+            .zip(&safe)
+            .any(|(a, b)| (a - b).abs() > 1e-9)
+    {
+        bail!(
+            "[comedi].safe_volts {:?} disagrees with the [[output]] safe values ({:?} V at \
+             the card); leave it out, the outputs' safe values are used",
+            settings.safe_volts,
+            safe
+        );
+    }
+    if args.selftest {
+        let report = crate::comedi::selftest(&settings, &Default::default())?;
+        println!("{report}");
+        anyhow::ensure!(report.passed(), "the comedi self-test failed");
+        return Ok(());
+    }
+    let device = settings.device.display().to_string();
+    let backend =
+        ComediBackend::open(&settings).with_context(|| format!("comedi card on {device}"))?;
+    let report = |b: &ComediBackend| {
+        let i = b.info();
+        format!("card {} ({})", i.board, i.driver)
+    };
+    run(config, args, backend, stop, report)
 }
 
 fn run<B: Backend>(
