@@ -401,16 +401,17 @@ output_max = 10.0
 
 /// Integral action only (no feedforward; no inverse when none is given), so the tracking depends on the
 /// feedback really passing through the card: about 12 % error on a 10 Hz sine (the
-/// loop settles in ~2 ms, so 0.5 s with the last 3 periods evaluated is steady state).
+/// loop settles in ~2 ms, so 0.3 s with the last 2 periods evaluated is steady state;
+/// short because each lockstep exchange between two emulated CPUs costs milliseconds).
 const LOOP_TOML: &str = r#"
 name = "qemu-comedi-loop"
 mode = "lockstep"
 rate_hz = 1000.0
-duration_s = 0.5
+duration_s = 0.3
 seed = 1
 lockstep_timeout_ms = 5000.0
 [evaluation]
-last_periods = 3.0
+last_periods = 2.0
 [limits]
 safe_output = 0.0
 output_min = -10.0
