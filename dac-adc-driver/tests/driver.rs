@@ -224,7 +224,7 @@ fn no_allocation_per_cycle_over_the_serial_board() {
     s.outputs[0].offset_v = 0.0;
     let mut d = Driver::new(s, backend).unwrap();
     d.handle(&frame(DOWNLINK_BEGIN, 0, &[0.0]), 0);
-    let mut cycle = |k: u64, d: &mut Driver<SerialBackend>| {
+    let cycle = |k: u64, d: &mut Driver<SerialBackend>| {
         let up = d.handle(&frame(DOWNLINK_SAMPLE, k, &[]), k * MS).unwrap();
         assert_eq!(up.kind, UPLINK_SAMPLE, "cycle {k}: 0x{:x}", up.status);
         d.handle(&frame(DOWNLINK_ACTUATE, k, &[1.0]), k * MS);
