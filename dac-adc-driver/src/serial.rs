@@ -61,6 +61,8 @@ pub struct SerialBackend {
     stats: SerialStats,
     period_ns: u64,
     seed: u64,
+    // The sample that answers BEGIN is outside the loop: it gets the CONFIGURE budget.
+    generous_next: bool,
 }
 
 impl SerialBackend {
@@ -91,6 +93,7 @@ impl SerialBackend {
             stats: SerialStats::default(),
             period_ns: 1_000_000,
             seed: 0,
+            generous_next: false,
         };
         b.reopen()?;
         b.configure()?;
@@ -316,7 +319,12 @@ impl SerialBackend {
                 *d = volts_to_uv(v);
             }
         }
-        let r = self.transact(&cmd, self.settings.reply_timeout_us)?;
+        let budget = if core::mem::take(&mut self.generous_next) {
+            self.settings.configure_timeout_ms * 1000
+        } else {
+            self.settings.reply_timeout_us
+        };
+        let r = self.transact(&cmd, budget)?;
         let sampled_ns = hil_rt::monotonic_ns();
         if (r.n_in as usize) < inputs.len() {
             return Err(BackendError::Frame(DecodeError::Channels(r.n_in)));
@@ -382,7 +390,9 @@ impl Backend for SerialBackend {
             self.drain();
             self.decoder.reset();
         }
-        self.configure()
+        self.configure()?;
+        self.generous_next = true;
+        Ok(())
     }
 
     fn take_events(&mut self) -> BackendEvents {

@@ -332,6 +332,15 @@ impl DaqChain {
         std::fs::read_to_string(&self.driver_log).unwrap_or_default()
     }
 
+    /// SIGKILL of the driver, as a crash would; returns its stderr.
+    pub fn kill_driver9(&mut self) -> String {
+        if let Some(mut c) = self.driver.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        std::fs::read_to_string(&self.driver_log).unwrap_or_default()
+    }
+
     /// Whether the driver process is still running.
     pub fn driver_alive(&mut self) -> bool {
         self.driver

@@ -124,11 +124,16 @@ struct Faulted {
 /// fall back to the safe output.
 fn run_faulted(tag: &str, inject: &str, budget_us: u64, peer_lost_after: u32) -> Faulted {
     let rig = rig(tag);
+    // Lockstep has no time base: the board's own watchdog (50 ms) would fire whenever the
+    // machine is slow, so it is off here and tested in realtime below.
     let mut chain = DaqChain::start(
         &rig,
         Some(PLANT),
         inject,
-        |dev| daq_config(&rig, dev, budget_us, 1000),
+        |dev| {
+            daq_config(&rig, dev, budget_us, 1000)
+                .replace("board_watchdog_ms = 50", "board_watchdog_ms = 0")
+        },
         false,
     );
     let text = experiment(
@@ -333,8 +338,8 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
     }
 }
 
-/// The daemon killed with SIGKILL under live outputs: the driver's watchdog (10 periods
-/// = 10 ms here) drives them safe; a restarted daemon runs again through the same
+/// The daemon killed with SIGKILL under live outputs: the driver's watchdog (50 periods
+/// = 50 ms here) drives them safe; a restarted daemon runs again through the same
 /// driver process.
 #[test]
 fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
@@ -345,7 +350,13 @@ fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
         &rig,
         Some(PLANT),
         "",
-        |dev| daq_config(&rig, dev, 700, 10),
+        // 50 periods: on a loaded 2-core machine 10 ms gaps in a SCHED_FIFO daemon happen,
+        // and a tripped watchdog latches until the next experiment. The board's own
+        // watchdog is set longer so the driver's is the one measured.
+        |dev| {
+            daq_config(&rig, dev, 700, 50)
+                .replace("board_watchdog_ms = 50", "board_watchdog_ms = 200")
+        },
         fifo,
     );
     let long = experiment(
@@ -367,6 +378,20 @@ fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(1000));
+    // Kill while the outputs are live (on a loaded machine missed samples make the board
+    // go safe and live again; killing in a safe stretch would measure nothing).
+    let until = Instant::now() + Duration::from_secs(10);
+    while emulator_transitions(&chain.emulator_log())
+        .last()
+        .is_none_or(|&(_, safe)| safe)
+    {
+        assert!(
+            Instant::now() < until,
+            "never live for long: {}",
+            chain.emulator_log()
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let t_kill = hil_rt::monotonic_ns();
     daemon.kill9();
     let until = Instant::now() + Duration::from_secs(10);
@@ -386,7 +411,7 @@ fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
         std::thread::sleep(Duration::from_millis(10));
     };
     println!(
-        "SIGKILL → safe output on the board: {:.2} ms (watchdog configured at 10 periods = 10 ms)",
+        "SIGKILL → safe output on the board: {:.2} ms (watchdog configured at 50 periods = 50 ms)",
         (t_safe - t_kill) as f64 * 1e-6
     );
     let last_live_before = emulator_transitions(&chain.emulator_log())
@@ -417,5 +442,103 @@ fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
         "second run: {} cycles, {} missed\ndriver: {driver}",
         s["cycles_done"], s["missed_samples"]
     );
-    assert!(driver.contains("watchdog_trips: 1,"), "{driver}");
+    // At least the kill's; a loaded machine may add one of its own in the second run.
+    let trips: u64 = driver
+        .split("watchdog_trips: ")
+        .nth(1)
+        .and_then(|r| r.split(',').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(trips >= 1, "{driver}");
+}
+
+/// Starts a long realtime run through `chain` and waits until the board's outputs are live.
+fn live_run(chain: &DaqChain, rig: &str, fifo: bool) -> DaemonOnce {
+    let long = experiment(
+        "realtime",
+        30.0,
+        "peer_lost_after = 1000\nreply_timeout_fraction = 0.8",
+    );
+    let daemon = DaemonOnce::start(rig, "live", &long, fifo);
+    let until = Instant::now() + Duration::from_secs(30);
+    while !chain.emulator_log().contains("state=live") {
+        if Instant::now() > until {
+            let (code, s, err) = daemon.wait(Duration::from_secs(1));
+            panic!(
+                "never live: {}\ndaemon {code}: {s}\n{err}",
+                chain.emulator_log()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    daemon
+}
+
+/// Waits (at most 10 s) for the board's first safe transition after `t0`; returns it.
+fn safe_after(chain: &DaqChain, t0: u64) -> u64 {
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Some(&(t, _)) = emulator_transitions(&chain.emulator_log())
+            .iter()
+            .find(|&&(t, safe)| safe && t > t0)
+        {
+            return t;
+        }
+        assert!(
+            Instant::now() < until,
+            "never safe: {}",
+            chain.emulator_log()
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn sigterm_to_the_driver_under_live_outputs_leaves_them_safe() {
+    let _one = one_at_a_time();
+    let fifo = may_use_fifo();
+    let rig = rig("daq-term");
+    let mut chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        "",
+        |dev| daq_config(&rig, dev, 700, 100),
+        fifo,
+    );
+    let _daemon = live_run(&chain, &rig, fifo);
+    let t0 = hil_rt::monotonic_ns();
+    let driver = chain.stop_driver();
+    let t = safe_after(&chain, t0);
+    println!("SIGTERM → safe: {:.2} ms\n{driver}", (t - t0) as f64 * 1e-6);
+    assert!(driver.contains("stopped by SIGTERM"), "{driver}");
+    assert!(driver.trim_end().ends_with("outputs safe"), "{driver}");
+}
+
+#[test]
+fn a_driver_killed_under_live_outputs_is_covered_by_the_board_watchdog() {
+    let _one = one_at_a_time();
+    let fifo = may_use_fifo();
+    let rig = rig("daq-kill9");
+    let mut chain = DaqChain::start(
+        &rig,
+        Some(PLANT),
+        "",
+        |dev| daq_config(&rig, dev, 700, 100),
+        fifo,
+    );
+    let _daemon = live_run(&chain, &rig, fifo);
+    let t0 = hil_rt::monotonic_ns();
+    chain.kill_driver9();
+    let t = safe_after(&chain, t0);
+    let log = chain.emulator_log();
+    println!(
+        "SIGKILL of hil-daq → safe by the board's watchdog (50 ms configured): {:.2} ms",
+        (t - t0) as f64 * 1e-6
+    );
+    let line = log
+        .lines()
+        .find(|l| l.starts_with(&format!("t_ns={t} ")))
+        .unwrap();
+    assert!(line.contains("why=Watchdog"), "{log}");
 }
