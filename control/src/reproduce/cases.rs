@@ -384,28 +384,6 @@ fn bounds() -> Vec<Row> {
     ]
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn every_case_parses_as_toml() {
-        for s in sections() {
-            if let SectionKind::Experiments(f) = s.kind {
-                for c in f(false) {
-                    let e: toml::Value = toml::from_str(&c.experiment).expect(&c.experiment);
-                    let ctrl: crate::spec::ControllerSpec =
-                        e["controller"].clone().try_into().expect(&c.experiment);
-                    ctrl.build(1e-5).expect(&c.experiment);
-                    let sim: toml::Value = toml::from_str(&c.simulator).unwrap();
-                    let p: crate::spec::PlantSpec = sim["plant"].clone().try_into().unwrap();
-                    p.build(1e-5).unwrap();
-                }
-            }
-        }
-    }
-}
-
 // Computed directly rather than through the daemon: the paper's open-loop "error" is
 // u − y and its rows use model internals (branch switching), which an experiment file
 // does not expose. `hil run` with plant-sim/presets/p246.toml runs the same controllers.
@@ -435,5 +413,27 @@ fn hwang_table_1() -> Vec<Row> {
             f64::NAN,
             format!("not run: {e}"),
         )],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_case_parses_as_toml() {
+        for s in sections() {
+            if let SectionKind::Experiments(f) = s.kind {
+                for c in f(false) {
+                    let e: toml::Value = toml::from_str(&c.experiment).expect(&c.experiment);
+                    let ctrl: crate::spec::ControllerSpec =
+                        e["controller"].clone().try_into().expect(&c.experiment);
+                    ctrl.build(1e-5).expect(&c.experiment);
+                    let sim: toml::Value = toml::from_str(&c.simulator).unwrap();
+                    let p: crate::spec::PlantSpec = sim["plant"].clone().try_into().unwrap();
+                    p.build(1e-5).unwrap();
+                }
+            }
+        }
     }
 }
