@@ -10,6 +10,11 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
+
+// --- issue 3: reproduce ---
+pub mod reproduce;
+mod reproduce_plots;
+// --- end issue 3 ---
 use clap::{Parser, Subcommand};
 use hil_daemon::experiment::{Experiment, DEFAULT_EXPERIMENT};
 use hil_daemon::summary::RunSummary;
@@ -67,8 +72,25 @@ enum Cmd {
     },
     /// Print the built-in default experiment.
     DefaultExperiment,
+    // --- issue 3: reproduce ---
+    /// Run the papers' experiments in lockstep and write the comparison table (Markdown,
+    /// CSV) and traces.
+    Reproduce {
+        /// Output directory.
+        #[arg(long, default_value = "reproduce")]
+        out: PathBuf,
+        /// Only this section (table-3-1, table-5-1, chen, bounds).
+        #[arg(long)]
+        only: Option<String>,
+        /// Reduced frequency sets (a few seconds).
+        #[arg(long)]
+        quick: bool,
+    },
+    // --- end issue 3 ---
+    // --- issue 6: report ---
     /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
     Report(report::ReportArgs),
+    // --- end issue 6 ---
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -88,6 +110,22 @@ pub fn main() -> ! {
             argv[0] = "hil-plant-sim".into();
             hil_plant_sim::app::main_from(argv)
         }
+        Some("jitter") => {
+            argv.remove(0);
+            argv[0] = "hil-jitter".into();
+            hil_jitter::app::main_from(argv)
+        }
+        // hil-daq: the DAQ driver and its board emulator.
+        Some("daq") => {
+            argv.remove(0);
+            argv[0] = "hil-daq".into();
+            hil_daq::app::main_from(argv)
+        }
+        Some("daq-emulator") => {
+            argv.remove(0);
+            argv[0] = "hil-daq-emulator".into();
+            hil_daq::emulator::app::main_from(argv)
+        }
         _ => {
             let cli = Cli::parse();
             match dispatch(&cli.rig, cli.cmd) {
@@ -104,6 +142,16 @@ pub fn main() -> ! {
 
 fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
     match cmd {
+        // --- issue 3: reproduce ---
+        Cmd::Reproduce { out, only, quick } => {
+            let report = reproduce::reproduce(&out, only.as_deref(), quick)?;
+            print!("{}", reproduce::markdown(&report.rows));
+            for f in &report.files {
+                eprintln!("wrote {}", f.display());
+            }
+            Ok(0)
+        }
+        // --- end issue 3 ---
         Cmd::Run { experiment, json } => {
             let text = read(&experiment)?;
             Experiment::parse(&text, &experiment.display().to_string())?;
