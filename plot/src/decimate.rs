@@ -3,7 +3,9 @@
 /// Thins `(x, y)` to at most `2 × buckets` points: for each run of consecutive samples the
 /// minimum and the maximum, in their original order. Unlike taking every n-th sample this
 /// keeps every spike visible, which is what an engineer scans a tracking-error plot for.
-/// Non-finite samples are skipped. Inputs shorter than `2 × buckets` come back unchanged.
+/// A run that holds a non-finite sample (a missed sample recorded as NaN) also yields one
+/// NaN point after its extremes, so the chart shows the gap instead of bridging it.
+/// Inputs shorter than `2 × buckets` come back unchanged.
 pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> (Vec<f64>, Vec<f64>) {
     let n = x.len().min(y.len());
     if buckets == 0 || n <= 2 * buckets {
@@ -16,8 +18,10 @@ pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> (Vec<f64>, Vec<
         let hi = (b + 1) * n / buckets;
         let mut min: Option<usize> = None;
         let mut max: Option<usize> = None;
+        let mut gap = None;
         for i in lo..hi {
             if !y[i].is_finite() || !x[i].is_finite() {
+                gap = gap.or(Some(i));
                 continue;
             }
             if min.is_none_or(|m| y[i] < y[m]) {
@@ -27,15 +31,18 @@ pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> (Vec<f64>, Vec<
                 max = Some(i);
             }
         }
-        let (Some(a), Some(b)) = (min, max) else {
-            continue;
-        };
-        let (first, second) = if a <= b { (a, b) } else { (b, a) };
-        xs.push(x[first]);
-        ys.push(y[first]);
-        if second != first {
-            xs.push(x[second]);
-            ys.push(y[second]);
+        if let (Some(a), Some(b)) = (min, max) {
+            let (first, second) = if a <= b { (a, b) } else { (b, a) };
+            xs.push(x[first]);
+            ys.push(y[first]);
+            if second != first {
+                xs.push(x[second]);
+                ys.push(y[second]);
+            }
+        }
+        if let Some(g) = gap {
+            xs.push(x[g]);
+            ys.push(f64::NAN);
         }
     }
     (xs, ys)
@@ -59,6 +66,16 @@ mod tests {
         assert!(xs.contains(&54_321.0));
         let bottom = ys.iter().cloned().fold(f64::MAX, f64::min);
         assert!(bottom < -0.999);
+    }
+
+    #[test]
+    fn a_missed_sample_stays_a_gap() {
+        let x: Vec<f64> = (0..1000).map(|i| i as f64).collect();
+        let mut y = vec![1.0; 1000];
+        y[500] = f64::NAN;
+        let (_, ys) = decimate_min_max(&x, &y, 10);
+        assert_eq!(ys.iter().filter(|v| v.is_nan()).count(), 1);
+        assert_eq!(ys.iter().filter(|v| v.is_finite()).count(), 10);
     }
 
     #[test]
