@@ -80,9 +80,17 @@ fn main() {
         ("smc + inverse (observer)", "kind = \"smc\""),
         ("smc, no inverse", "kind = \"smc\"\ninverse = \"none\""),
         ("chen-add", "kind = \"chen-add\""),
+        // Hwang et al.'s model and controllers exist only at their T_c = 0.8 ms.
+        ("hwang-forward (at 0.8 ms)", "kind = \"hwang-forward\""),
+        ("ivsc (at 0.8 ms)", "kind = \"ivsc\""),
     ] {
         let spec: ControllerSpec = toml::from_str(text).unwrap();
-        let mut c = spec.build(TS).unwrap();
+        let ts = if label.contains("0.8 ms") {
+            hil_control::hwang::model::TC
+        } else {
+            TS
+        };
+        let mut c = spec.build(ts).unwrap();
         let ns = time(|k| c.step(black_box(&inp[k])));
         println!(
             "{label:<46} {ns:9.1} {:10.2} {:10.2}",
