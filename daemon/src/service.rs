@@ -284,6 +284,8 @@ fn cycle_thread(
         };
         // Realtime: publish and go on, a slow recorder loses records (counted) and the
         // loop never waits. Lockstep has no deadline, so it waits for the recorder.
+        // The recorder's subscriber exists now: connect to it here, not in cycle 0.
+        telemetry.connect();
         let pacer = if lockstep {
             recording.as_ref().map(Recording::pacer)
         } else {

@@ -25,4 +25,4 @@ pub use error::ExchangeError;
 pub use io_handler::{serve, IoHandler, PollPolicy, ServeStats};
 pub use io_link::IoLink;
 pub use port::{DaemonPort, Loopback};
-pub use telemetry::{TelemetryPublisher, TelemetrySubscriber};
+pub use telemetry::{TelemetryPublisher, TelemetrySubscriber, TELEMETRY_QUEUE};

@@ -1,5 +1,6 @@
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use shm_schema::Telemetry;
 
@@ -45,6 +46,14 @@ impl TelemetryPublisher {
         if !sent {
             self.dropped += 1;
         }
+    }
+
+    /// Connects to subscribers that appeared since the last publish (the recorder started
+    /// for this run). Called before the first cycle, so that the run's first `publish`
+    /// does not map the new subscriber's queue inside the cycle. A failure is not fatal:
+    /// `publish` retries, and records it cannot deliver are counted as dropped.
+    pub fn connect(&self) -> bool {
+        self.publisher.update_connections().is_ok()
     }
 
     /// Records that could not be published.

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use hil_exchange::Endpoint;
+use hil_exchange::{Endpoint, TELEMETRY_QUEUE};
 use serde::{Deserialize, Serialize};
 
 use crate::csv::CsvWriter;
@@ -34,9 +34,6 @@ const FLUSH_EVERY: Duration = Duration::from_millis(250);
 const POLL_SLEEP: Duration = Duration::from_millis(1);
 /// After the run ended, how long to wait for records still in flight.
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(2);
-/// The subscriber queue of `hil_exchange`'s telemetry service (its `TELEMETRY_QUEUE`,
-/// which that crate does not export), records.
-const TELEMETRY_QUEUE: usize = 16 * 1024;
 /// Lockstep pacing lets the cycle run at most this many records ahead of the recorder:
 /// a quarter of the queue, so a smaller queue in a later release still leaves room.
 const PACE_AHEAD: u64 = (TELEMETRY_QUEUE / 4) as u64;
