@@ -68,9 +68,11 @@ pub trait Controller: Send {
     fn sample_period(&self) -> f64;
     /// Computes the actuator command for this sample and advances the internal state.
     fn step(&mut self, input: &CycleInput) -> f64;
-    /// Tells the controller that the actuator really received `u` this cycle (after
-    /// saturation, rate limiting or a missed-sample fallback), so integrators can avoid
-    /// wind-up. The default ignores it.
+    /// Tells the controller that the actuator really received `u` instead of what
+    /// [`Controller::step`] returned (saturation, rate limiting, a non-finite output), so
+    /// integrators can avoid wind-up. The cycle calls it right after the `step` whose
+    /// output it changed, and only then: a missed-sample fallback steps nothing and calls
+    /// nothing, so the controller's state stays frozen. The default ignores it.
     fn applied(&mut self, _u: f64) {}
     /// Offers this cycle's measured output velocity `ẏ` (a second input channel, e.g. the
     /// simulator's true plant velocity), called before [`Controller::step`] on cycles that

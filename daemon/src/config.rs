@@ -92,6 +92,14 @@ pub struct RealtimeSection {
     /// periods: wake-up p99 158 µs without, 46 µs with (cyclictest 41 µs).
     #[serde(default = "default_cpu_latency")]
     pub cpu_dma_latency_us: Option<i32>,
+    /// How the cycle waits for each deadline: `auto` (default) measures the timer at
+    /// start-up and spins the last stretch that covers its lateness; `sleep` never spins;
+    /// `spin` spins the last `spin_us` (all of each period without it).
+    #[serde(default)]
+    pub wake: hil_rt::WakeMode,
+    /// With `wake = "spin"`: busy-wait this many µs before each deadline.
+    #[serde(default)]
+    pub spin_us: Option<u64>,
 }
 
 fn default_cpu_latency() -> Option<i32> {
@@ -106,6 +114,8 @@ impl Default for RealtimeSection {
             lock_memory: true,
             prefault_stack_kib: 256,
             cpu_dma_latency_us: default_cpu_latency(),
+            wake: hil_rt::WakeMode::Auto,
+            spin_us: None,
         }
     }
 }
@@ -159,6 +169,22 @@ impl DaemonConfig {
                     origin,
                     "realtime.cpu_dma_latency_us",
                     format!("must be >= 0, got {us}"),
+                ));
+            }
+        }
+        if let Some(us) = rt.spin_us {
+            if rt.wake != hil_rt::WakeMode::Spin {
+                return Err(invalid(
+                    origin,
+                    "realtime.spin_us",
+                    "applies only with realtime.wake = \"spin\"",
+                ));
+            }
+            if us > 1_000_000 {
+                return Err(invalid(
+                    origin,
+                    "realtime.spin_us",
+                    format!("must be at most 1000000 µs, got {us}"),
                 ));
             }
         }

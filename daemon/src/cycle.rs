@@ -1,12 +1,16 @@
-//! The control cycle: **sample → compute → actuate**, ros2_control style, with the
-//! hardware read and write kept apart from the controller update and each timed.
+//! The control cycle: **wait → read → update → write → record**, ros2_control style, with
+//! the hardware read and write kept apart from the controller update and each timed.
 //!
 //! Everything the loop touches is allocated before the first cycle; the loop itself does
 //! no allocation, locking, file or terminal I/O, or logging. Progress leaves it through
 //! atomics and one telemetry record per cycle (an [`Observer`]).
+//!
+//! Each phase is a method of [`Cycle`], so it can be read, and tested with a scripted
+//! port and a virtual clock, on its own.
 use core::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use hil_control::metrics::{Metrics, MetricsAccumulator, SettlingTracker};
+use hil_control::reference::RefSample;
 use hil_control::CycleInput;
 use hil_exchange::DaemonPort;
 use shm_schema::*;
@@ -78,6 +82,8 @@ impl<A: Observer, B: Observer> Observer for (A, B) {
 pub struct RunControl {
     /// Set by a stop request; the run ends at the next cycle boundary.
     pub stop: AtomicBool,
+    /// Set by the recorder when it can no longer write; the run ends as a fault.
+    pub recording_failed: AtomicBool,
     /// Cycles done.
     pub cycles_done: AtomicU64,
     /// Missed samples so far.
@@ -106,6 +112,8 @@ pub enum EndReason {
     Transport(String),
     /// |e| exceeded `limits.abort_error`.
     ErrorLimit(String),
+    /// The recording could not be written; the run was stopped so nothing goes unrecorded.
+    RecordingFailed(String),
 }
 
 impl EndReason {
@@ -130,7 +138,7 @@ pub struct RunOutcome {
     pub late_replies: u64,
     /// Answers refused by validation (NaN inputs, bad header, wrong kind).
     pub refused_replies: u64,
-    /// OR of every status word the I/O process sent.
+    /// OR of every status word of the validated frames the I/O process sent.
     pub io_status_seen: u32,
     /// Who answered (from the READY frame).
     pub io_source: String,
@@ -153,13 +161,27 @@ pub struct RunOutcome {
     pub cycles_to_safe: Option<u64>,
 }
 
-/// The clock the cycle reads and sleeps on. Real time uses CLOCK_MONOTONIC; tests may
-/// substitute another.
+/// The clock the cycle reads and sleeps on. Real time uses CLOCK_MONOTONIC; tests
+/// substitute a virtual one.
 pub trait CycleClock {
     /// Now, ns.
     fn now(&self) -> u64;
     /// Sleeps until the absolute time `deadline_ns`.
     fn sleep_until(&self, deadline_ns: u64);
+    /// Sleeps until `deadline_ns − spin_ns`, then busy-waits to `deadline_ns` (0: sleep
+    /// only). The busy-wait absorbs the timer's lateness.
+    fn wait_until(&self, deadline_ns: u64, spin_ns: u64) {
+        if spin_ns == 0 {
+            return self.sleep_until(deadline_ns);
+        }
+        let wake = deadline_ns.saturating_sub(spin_ns);
+        if self.now() < wake {
+            self.sleep_until(wake);
+        }
+        while self.now() < deadline_ns {
+            core::hint::spin_loop();
+        }
+    }
 }
 
 /// CLOCK_MONOTONIC with `clock_nanosleep(TIMER_ABSTIME)`.
@@ -174,9 +196,14 @@ impl CycleClock for Monotonic {
     fn sleep_until(&self, deadline_ns: u64) {
         hil_rt::sleep_until(deadline_ns)
     }
+    #[inline]
+    fn wait_until(&self, deadline_ns: u64, spin_ns: u64) {
+        hil_rt::wait_until(deadline_ns, spin_ns)
+    }
 }
 
-const BEGIN_TIMEOUT_NS: u64 = 2_000_000_000;
+/// How long the I/O process has to answer BEGIN.
+pub const BEGIN_TIMEOUT_NS: u64 = 2_000_000_000;
 
 /// Runs one experiment over `port`. Returns when all cycles ran, on a stop request (via
 /// `ctl.stop` or `shutdown`), or on a fault; in every case the last frame sent puts the
@@ -189,314 +216,535 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     shutdown: &AtomicBool,
     clock: &C,
 ) -> RunOutcome {
-    let exp = &prep.experiment;
-    let f = &exp.file;
-    let period = exp.period_ns;
-    let ts = exp.ts();
-    let safe = f.limits.safe_output;
-    let (out_min, out_max) = (f.limits.output_min, f.limits.output_max);
-    let realtime = f.mode == Mode::Realtime;
-    let reply_timeout = if realtime {
-        (period as f64 * f.reply_timeout_fraction) as u64
-    } else {
-        (f.lockstep_timeout_ms * 1e6) as u64
-    };
-
-    let mut out = RunOutcome {
-        end: EndReason::Completed,
-        cycles_done: 0,
-        missed_samples: 0,
-        overruns: 0,
-        late_replies: 0,
-        refused_replies: 0,
-        io_status_seen: 0,
-        io_source: String::new(),
-        metrics: Metrics::default(),
-        eval_start_s: exp.eval_start as f64 * ts,
-        peak_abs_u_run: 0.0,
-        settling_band: f.evaluation.settling_band,
-        settling_time_s: None,
-        timing: Timing::new(),
-        cycles_to_safe: None,
-    };
-    prep.controller.reset();
-
-    // Handshake: the I/O process resets (a simulator re-discretises for our period).
-    while let Ok(Some(_)) = port.try_recv() {}
-    let mut begin = Downlink::new(DOWNLINK_BEGIN, Header::new(0, clock.now(), 0), &[safe]);
-    begin.period_ns = period;
-    begin.seed = f.seed;
-    if let Err(e) = port.send(&begin) {
-        out.end = EndReason::Transport(e.to_string());
-        return out;
+    let mut cycle = Cycle::new(port, prep, obs, ctl, shutdown, clock);
+    if let Err(end) = cycle.handshake() {
+        cycle.out.end = end;
+        return cycle.out;
     }
-    let t0 = clock.now();
-    loop {
-        match port.try_recv() {
-            Ok(Some(up)) if up.validate().is_ok() && up.kind == UPLINK_READY => {
-                out.io_source = up.source().to_owned();
-                out.io_status_seen |= up.status;
-                break;
-            }
-            Ok(Some(up)) if up.kind == UPLINK_STATUS && up.status & STATUS_DEVICE_FAULT != 0 => {
-                out.end = EndReason::IoFault(format!(
-                    "the I/O process could not begin the experiment (status 0x{:x}); see its log",
-                    up.status
-                ));
-                return out;
-            }
-            Ok(_) => {}
-            Err(e) => {
-                out.end = EndReason::Transport(e.to_string());
-                return out;
-            }
+    cycle.run_cycles();
+    cycle.finish()
+}
+
+/// What one cycle's sample request got back.
+enum Reply {
+    /// The sample of this cycle.
+    Sample(Uplink),
+    /// No usable sample: too late, or the I/O process answered it could not sample.
+    Missed,
+}
+
+/// One run's settings and state. The phases of a cycle are its methods.
+pub struct Cycle<'a, P, O, C> {
+    port: &'a mut P,
+    prep: &'a mut Prepared,
+    obs: &'a mut O,
+    ctl: &'a RunControl,
+    shutdown: &'a AtomicBool,
+    clock: &'a C,
+    // Settings, fixed for the run.
+    period: u64,
+    ts: f64,
+    safe: f64,
+    realtime: bool,
+    /// Realtime: the reply budget within a period. Lockstep: how long the peer may be
+    /// silent before it counts as lost (virtual time must not depend on load).
+    reply_timeout: u64,
+    spin_ns: u64,
+    cycles: u64,
+    eval_start: u64,
+    begin_seq: u64,
+    // State.
+    out: RunOutcome,
+    acc: MetricsAccumulator,
+    settling: Option<SettlingTracker>,
+    u_prev: f64,
+    consecutive_missed: u32,
+    outage_start: Option<u64>,
+    outage_safe_at: Option<u64>,
+    start: u64,
+    k: u64,
+    prev_wake: Option<u64>,
+    rec: Telemetry,
+}
+
+impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
+    /// Settings from the experiment; nothing is sent yet.
+    pub fn new(
+        port: &'a mut P,
+        prep: &'a mut Prepared,
+        obs: &'a mut O,
+        ctl: &'a RunControl,
+        shutdown: &'a AtomicBool,
+        clock: &'a C,
+    ) -> Self {
+        let exp = &prep.experiment;
+        let f = &exp.file;
+        let period = exp.period_ns;
+        let realtime = f.mode == Mode::Realtime;
+        let reply_timeout = if realtime {
+            (period as f64 * f.reply_timeout_fraction) as u64
+        } else {
+            (f.lockstep_timeout_ms * 1e6) as u64
+        };
+        let out = RunOutcome {
+            end: EndReason::Completed,
+            cycles_done: 0,
+            missed_samples: 0,
+            overruns: 0,
+            late_replies: 0,
+            refused_replies: 0,
+            io_status_seen: 0,
+            io_source: String::new(),
+            metrics: Metrics::default(),
+            eval_start_s: exp.eval_start as f64 * exp.ts(),
+            peak_abs_u_run: 0.0,
+            settling_band: f.evaluation.settling_band,
+            settling_time_s: None,
+            timing: Timing::new(),
+            cycles_to_safe: None,
+        };
+        let safe = f.limits.safe_output;
+        let settling = f.evaluation.settling_band.map(SettlingTracker::new);
+        let (cycles, eval_start, ts) = (exp.cycles, exp.eval_start, exp.ts());
+        let spin_ns = if realtime { prep.wake_spin_ns } else { 0 };
+        Self {
+            port,
+            prep,
+            obs,
+            ctl,
+            shutdown,
+            clock,
+            period,
+            ts,
+            safe,
+            realtime,
+            reply_timeout,
+            spin_ns,
+            cycles,
+            eval_start,
+            begin_seq: 0,
+            out,
+            acc: MetricsAccumulator::default(),
+            settling,
+            u_prev: safe,
+            consecutive_missed: 0,
+            outage_start: None,
+            outage_safe_at: None,
+            start: 0,
+            k: 0,
+            prev_wake: None,
+            rec: Telemetry::new(Header::new(0, 0, 0)),
         }
-        if clock.now() - t0 > BEGIN_TIMEOUT_NS || shutdown.load(Ordering::Relaxed) {
-            out.end = EndReason::NoPeer(
-                "no I/O process answered the experiment start within 2 s: is hil-plant-sim or \
-                 hil-daq running for this rig?"
-                    .into(),
-            );
-            return out;
-        }
-        core::hint::spin_loop();
     }
 
-    let mut acc = MetricsAccumulator::default();
-    let mut settling = f.evaluation.settling_band.map(SettlingTracker::new);
-    let mut u_prev = safe;
-    let mut consecutive_missed: u32 = 0;
-    let mut outage_start: Option<u64> = None;
-    let mut outage_safe_at: Option<u64> = None;
-    let start = clock.now()
-        + if realtime {
-            10 * period.max(100_000)
-        } else {
-            0
-        };
-    let mut k: u64 = 0;
-    let mut prev_wake: Option<u64> = None;
-    let mut rec = Telemetry::new(Header::new(0, 0, 0));
-
-    while k < exp.cycles {
-        if ctl.stop.load(Ordering::Relaxed) {
-            out.end = EndReason::Stopped;
-            break;
-        }
-        if shutdown.load(Ordering::Relaxed) {
-            out.end = EndReason::Signal;
-            break;
-        }
-        let mut flags = 0u32;
-        let mut wake_latency = 0u64;
-        // --- wait for the deadline
-        let deadline = start + k * period;
-        let wake = if realtime {
-            clock.sleep_until(deadline);
-            let now = clock.now();
-            // A deadline passed by whole periods is an overrun: skip those cycles so
-            // experiment time stays true to the wall clock, and count every one.
-            // Latency against the deadline this wake-up was for, before any skipping, so
-            // the histogram shows the real worst case.
-            wake_latency = now.saturating_sub(deadline);
-            out.timing.wake_latency.record(wake_latency);
-            let behind = now.saturating_sub(deadline) / period;
-            if behind > 0 {
-                let skip = behind.min(exp.cycles - 1 - k);
-                out.overruns += behind;
-                flags |= TELEMETRY_OVERRUN;
-                k += skip;
-            }
-            now
-        } else {
-            clock.now()
-        };
-        if let Some(p) = prev_wake {
-            out.timing.period.record(wake - p);
-        }
-        prev_wake = Some(wake);
-        let deadline = start + k * period;
-        // The deadline travels with the frames so an I/O process can sleep until just
-        // before the next one; lockstep has none (0), its peer must answer at once.
-        let frame_deadline = if realtime { deadline } else { 0 };
-
-        // --- read: request the sample of cycle k and poll for it
-        let t_req = clock.now();
-        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(k, t_req, frame_deadline), &[]);
-        if let Err(e) = port.send(&req) {
-            out.end = EndReason::Transport(e.to_string());
-            break;
-        }
-        let mut sample: Option<Uplink> = None;
+    /// BEGIN and its READY: the I/O process resets (a simulator re-discretises for our
+    /// period). Only a validated READY that answers this BEGIN counts.
+    pub fn handshake(&mut self) -> Result<(), EndReason> {
+        self.prep.controller.reset();
+        while let Ok(Some(_)) = self.port.try_recv() {}
+        let now = self.clock.now();
+        // Any answer to an earlier BEGIN (a stale READY) carries another number.
+        self.begin_seq = now | 1;
+        let f = &self.prep.experiment.file;
+        let mut begin = Downlink::new(
+            DOWNLINK_BEGIN,
+            Header::new(self.begin_seq, now, 0),
+            &[self.safe],
+        );
+        begin.period_ns = self.period;
+        begin.seed = f.seed;
+        self.port
+            .send(&begin)
+            .map_err(|e| EndReason::Transport(e.to_string()))?;
+        let t0 = self.clock.now();
         loop {
-            match port.try_recv() {
-                Ok(Some(up)) => {
-                    out.io_status_seen |= up.status;
-                    if up.validate().is_err() {
-                        out.refused_replies += 1;
-                    } else if up.kind == UPLINK_SAMPLE && up.header.seq == k {
-                        sample = Some(up);
-                        break;
-                    } else if up.header.seq < k {
-                        out.late_replies += 1;
-                    } else if up.kind == UPLINK_STATUS && up.header.seq == k {
-                        // The I/O process answered but could not sample: a fault.
-                        out.refused_replies += 1;
+            match self.port.try_recv() {
+                Ok(Some(up)) if up.validate().is_ok() && up.header.seq == self.begin_seq => {
+                    self.out.io_status_seen |= up.status;
+                    if up.kind == UPLINK_READY {
+                        self.out.io_source = up.source().to_owned();
                         break;
                     }
+                    if up.kind == UPLINK_STATUS && up.status & STATUS_DEVICE_FAULT != 0 {
+                        return Err(EndReason::IoFault(format!(
+                            "the I/O process could not begin the experiment ({}); see its log",
+                            status_words(up.status)
+                        )));
+                    }
                 }
-                Ok(None) => {}
-                Err(e) => {
-                    out.end = EndReason::Transport(e.to_string());
-                    break;
-                }
+                Ok(_) => {}
+                Err(e) => return Err(EndReason::Transport(e.to_string())),
             }
-            if clock.now() - t_req > reply_timeout {
-                break;
+            if self.clock.now().saturating_sub(t0) > BEGIN_TIMEOUT_NS
+                || self.shutdown.load(Ordering::Relaxed)
+            {
+                return Err(EndReason::NoPeer(
+                    "no I/O process answered the experiment start within 2 s: is \
+                     hil-plant-sim or hil-daq running for this rig?"
+                        .into(),
+                ));
             }
             core::hint::spin_loop();
         }
-        if matches!(out.end, EndReason::Transport(_)) {
-            break;
-        }
-        let t_rx = clock.now();
+        self.start = self.clock.now()
+            + if self.realtime {
+                10 * self.period.max(100_000)
+            } else {
+                0
+            };
+        Ok(())
+    }
 
-        // --- update: compute (or fall back)
-        let t = k as f64 * ts;
-        let rs = prep.reference.eval(t);
-        let (y, u) = match &sample {
-            Some(up) => {
-                consecutive_missed = 0;
-                outage_start = None;
-                outage_safe_at = None;
-                out.timing.exchange.record(t_rx - t_req);
+    fn run_cycles(&mut self) {
+        while self.k < self.cycles {
+            if let Some(end) = self.stop_requested() {
+                self.out.end = end;
+                break;
+            }
+            if !self.one_cycle() {
+                break;
+            }
+            self.k += 1;
+        }
+    }
+
+    fn stop_requested(&self) -> Option<EndReason> {
+        if self.ctl.recording_failed.load(Ordering::Relaxed) {
+            return Some(EndReason::RecordingFailed(
+                "the recorder could not write the run's files (see the recording section of \
+                 the summary); the run was stopped with the outputs safe"
+                    .into(),
+            ));
+        }
+        if self.ctl.stop.load(Ordering::Relaxed) {
+            return Some(EndReason::Stopped);
+        }
+        if self.shutdown.load(Ordering::Relaxed) {
+            return Some(EndReason::Signal);
+        }
+        None
+    }
+
+    /// One cycle at `self.k` (which `wait` may move past skipped deadlines). Returns
+    /// whether the run goes on.
+    fn one_cycle(&mut self) -> bool {
+        let (mut flags, wake_latency) = self.wait();
+        let deadline = self.start + self.k * self.period;
+        // The deadline travels with the frames so an I/O process can sleep until just
+        // before the next one; lockstep has none (0), its peer must answer at once.
+        let frame_deadline = if self.realtime { deadline } else { 0 };
+        let t_req = self.clock.now();
+        let reply = match self.read(t_req, frame_deadline) {
+            Ok(r) => r,
+            Err(end) => {
+                self.out.end = end;
+                return false;
+            }
+        };
+        let t_rx = self.clock.now();
+        let t = self.k as f64 * self.ts;
+        let rs = self.prep.reference.eval(t);
+        let (y, u) = self.update(&reply, &rs, t, &mut flags, t_rx - t_req);
+        let t_comp = self.clock.now();
+        self.out.timing.compute.record(t_comp - t_rx);
+        if let Err(end) = self.write(u, t_comp, frame_deadline) {
+            self.out.end = end;
+            return false;
+        }
+        let t_act = self.clock.now();
+        let s2a = match &reply {
+            Reply::Sample(up) => {
+                let d = t_act.saturating_sub(up.header.t_ref_ns);
+                self.out.timing.sample_to_actuation.record(d);
+                d
+            }
+            Reply::Missed => 0,
+        };
+        let times = Times {
+            deadline,
+            wake_latency,
+            exchange: t_rx - t_req,
+            compute: t_comp - t_rx,
+            sample_to_actuation: s2a,
+            t_act,
+        };
+        self.record(&reply, t, rs.r, y, u, flags, &times);
+        self.verdict()
+    }
+
+    /// Waits for the deadline of cycle `k`. In realtime, a deadline passed by whole periods
+    /// is an overrun: those cycles are skipped, so experiment time stays true to the wall
+    /// clock, and every one is counted. Returns the record's flags and the wake-up latency.
+    fn wait(&mut self) -> (u32, u64) {
+        let mut flags = 0;
+        let mut latency = 0;
+        let wake = if self.realtime {
+            let deadline = self.start + self.k * self.period;
+            self.clock.wait_until(deadline, self.spin_ns);
+            let now = self.clock.now();
+            // Against the deadline this wake-up was for, before any skipping, so the
+            // histogram shows the real worst case.
+            latency = now.saturating_sub(deadline);
+            self.out.timing.wake_latency.record(latency);
+            let behind = latency / self.period;
+            if behind > 0 {
+                let skip = behind.min(self.cycles - 1 - self.k);
+                self.out.overruns += behind;
+                flags |= TELEMETRY_OVERRUN;
+                self.k += skip;
+            }
+            now
+        } else {
+            self.clock.now()
+        };
+        if let Some(p) = self.prev_wake {
+            self.out.timing.period.record(wake - p);
+        }
+        self.prev_wake = Some(wake);
+        (flags, latency)
+    }
+
+    /// Requests the sample of cycle `k` and polls for it until the reply budget runs out.
+    fn read(&mut self, t_req: u64, frame_deadline: u64) -> Result<Reply, EndReason> {
+        let k = self.k;
+        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(k, t_req, frame_deadline), &[]);
+        self.port
+            .send(&req)
+            .map_err(|e| EndReason::Transport(e.to_string()))?;
+        loop {
+            match self.port.try_recv() {
+                Ok(Some(up)) => {
+                    if up.validate().is_err() {
+                        self.out.refused_replies += 1;
+                    } else if up.header.seq < k {
+                        self.out.io_status_seen |= up.status;
+                        self.out.late_replies += 1;
+                    } else if up.header.seq == k {
+                        self.out.io_status_seen |= up.status;
+                        match up.kind {
+                            UPLINK_SAMPLE if up.n_inputs >= 1 => return Ok(Reply::Sample(up)),
+                            // A sample without inputs, or an answer that it could not
+                            // sample: this cycle has no measurement.
+                            _ => {
+                                self.out.refused_replies += 1;
+                                return Ok(Reply::Missed);
+                            }
+                        }
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => return Err(EndReason::Transport(e.to_string())),
+            }
+            if self.clock.now().saturating_sub(t_req) > self.reply_timeout {
+                if !self.realtime {
+                    // Lockstep has no deadline to keep: a silence this long is a lost
+                    // peer, never a fallback that would make the trace depend on load.
+                    // The closing SAFE frame follows at once: this very cycle.
+                    self.out.missed_samples += 1;
+                    self.outage_start.get_or_insert(k);
+                    self.outage_safe_at.get_or_insert(k);
+                    return Err(EndReason::PeerLost(format!(
+                        "the I/O process did not answer the sample request of cycle {k} \
+                         within lockstep_timeout_ms = {} ms; outputs put at the safe value {}",
+                        self.prep.experiment.file.lockstep_timeout_ms, self.safe
+                    )));
+                }
+                return Ok(Reply::Missed);
+            }
+            core::hint::spin_loop();
+        }
+    }
+
+    /// Computes the output from the sample, or falls back when there is none. Returns the
+    /// measured y (NaN when missed) and the output to send.
+    fn update(
+        &mut self,
+        reply: &Reply,
+        rs: &RefSample,
+        t: f64,
+        flags: &mut u32,
+        exchange_ns: u64,
+    ) -> (f64, f64) {
+        let f = &self.prep.experiment.file;
+        match reply {
+            Reply::Sample(up) => {
+                self.consecutive_missed = 0;
+                self.outage_start = None;
+                self.outage_safe_at = None;
+                self.out.timing.exchange.record(exchange_ns);
                 let y = up.inputs[0];
                 // A second input channel is the output velocity (the simulator's true
                 // plant velocity); controllers that estimate it ignore the offer.
                 if up.n_inputs >= 2 {
-                    prep.controller.velocity(up.inputs[1]);
+                    self.prep.controller.velocity(up.inputs[1]);
                 }
-                let raw = prep.controller.step(&CycleInput {
+                let raw = self.prep.controller.step(&CycleInput {
                     t,
                     r: rs.r,
                     r_dot: rs.r_dot,
                     r_ddot: rs.r_ddot,
                     y,
                 });
+                let l = &f.limits;
                 let u = if raw.is_finite() {
-                    raw.clamp(out_min, out_max)
+                    raw.clamp(l.output_min, l.output_max)
                 } else {
-                    safe
+                    self.safe
                 };
                 if u != raw {
-                    flags |= TELEMETRY_LIMITED;
-                    prep.controller.applied(u);
+                    *flags |= TELEMETRY_LIMITED;
+                    self.prep.controller.applied(u);
                 }
                 (y, u)
             }
-            None => {
-                out.missed_samples += 1;
-                consecutive_missed += 1;
-                flags |= TELEMETRY_MISSED_SAMPLE;
-                outage_start.get_or_insert(k);
-                let u = if consecutive_missed >= f.peer_lost_after {
-                    safe
+            Reply::Missed => {
+                self.out.missed_samples += 1;
+                self.consecutive_missed += 1;
+                *flags |= TELEMETRY_MISSED_SAMPLE;
+                self.outage_start.get_or_insert(self.k);
+                let u = if self.consecutive_missed >= f.peer_lost_after {
+                    self.safe
                 } else {
                     match f.on_missed_sample {
-                        MissedSample::Hold => u_prev,
-                        MissedSample::Safe => safe,
+                        MissedSample::Hold => self.u_prev,
+                        MissedSample::Safe => self.safe,
                     }
                 };
-                if u == safe {
-                    outage_safe_at.get_or_insert(k);
+                if u == self.safe {
+                    self.outage_safe_at.get_or_insert(self.k);
                 }
+                // The controller was not stepped, so it is not told of the fallback
+                // either (`Controller::applied` follows a step): its state stays frozen.
                 (f64::NAN, u)
             }
-        };
-        let t_comp = clock.now();
-        out.timing.compute.record(t_comp - t_rx);
+        }
+    }
 
-        // --- write: actuate
+    /// Sends the actuation of cycle `k`.
+    fn write(&mut self, u: f64, t_comp: u64, frame_deadline: u64) -> Result<(), EndReason> {
         let act = Downlink::new(
             DOWNLINK_ACTUATE,
-            Header::new(k, t_comp, frame_deadline),
+            Header::new(self.k, t_comp, frame_deadline),
             &[u],
         );
-        if let Err(e) = port.send(&act) {
-            out.end = EndReason::Transport(e.to_string());
-            break;
-        }
-        let t_act = clock.now();
-        if let Some(up) = &sample {
-            out.timing
-                .sample_to_actuation
-                .record(t_act.saturating_sub(up.header.t_ref_ns));
-        }
-        u_prev = u;
-        out.cycles_done += 1;
+        self.port
+            .send(&act)
+            .map_err(|e| EndReason::Transport(e.to_string()))?;
+        self.u_prev = u;
+        self.out.cycles_done += 1;
+        Ok(())
+    }
 
-        // --- bookkeeping (atomics and a preallocated record only)
-        let e = rs.r - y;
-        out.peak_abs_u_run = out.peak_abs_u_run.max(u.abs());
-        if let Some(st) = &mut settling {
+    /// Metrics, the telemetry record and the progress atomics: a preallocated record and
+    /// atomics only.
+    #[allow(clippy::too_many_arguments)]
+    fn record(&mut self, reply: &Reply, t: f64, r: f64, y: f64, u: f64, flags: u32, times: &Times) {
+        let e = r - y;
+        self.out.peak_abs_u_run = self.out.peak_abs_u_run.max(u.abs());
+        if let Some(st) = &mut self.settling {
             // A missed sample (y = NaN) counts as outside the band.
-            st.push(t, ts, e);
+            st.push(t, self.ts, e);
         }
-        if sample.is_some() && k >= exp.eval_start {
-            acc.push(e, u);
-            if let Some(limit) = f.limits.abort_error {
+        if matches!(reply, Reply::Sample(_)) && self.k >= self.eval_start {
+            self.acc.push(e, u);
+            if let Some(limit) = self.prep.experiment.file.limits.abort_error {
                 if e.abs() > limit {
-                    out.end = EndReason::ErrorLimit(format!(
+                    self.out.end = EndReason::ErrorLimit(format!(
                         "|e| = {:.4} exceeded limits.abort_error = {limit} at t = {t:.6} s",
                         e.abs()
                     ));
                 }
             }
         }
-        rec.header = Header::new(k, t_act, deadline);
+        let rec = &mut self.rec;
+        rec.header = Header::new(self.k, times.t_act, times.deadline);
         rec.t = t;
-        rec.r = rs.r;
+        rec.r = r;
         rec.y = y;
         rec.u = u;
         rec.e = e;
-        rec.wake_latency_ns = wake_latency;
-        rec.exchange_ns = t_rx - t_req;
-        rec.compute_ns = t_comp - t_rx;
-        rec.sample_to_actuation_ns = sample
-            .as_ref()
-            .map_or(0, |up| t_act.saturating_sub(up.header.t_ref_ns));
-        rec.overruns = out.overruns;
-        rec.missed_samples = out.missed_samples;
+        rec.wake_latency_ns = times.wake_latency;
+        rec.exchange_ns = times.exchange;
+        rec.compute_ns = times.compute;
+        rec.sample_to_actuation_ns = times.sample_to_actuation;
+        rec.overruns = self.out.overruns;
+        rec.missed_samples = self.out.missed_samples;
         rec.flags = flags;
-        obs.record(&rec);
-        ctl.cycles_done.store(out.cycles_done, Ordering::Relaxed);
-        ctl.missed_samples
-            .store(out.missed_samples, Ordering::Relaxed);
-        ctl.overruns.store(out.overruns, Ordering::Relaxed);
+        self.obs.record(rec);
+        self.ctl
+            .cycles_done
+            .store(self.out.cycles_done, Ordering::Relaxed);
+        self.ctl
+            .missed_samples
+            .store(self.out.missed_samples, Ordering::Relaxed);
+        self.ctl
+            .overruns
+            .store(self.out.overruns, Ordering::Relaxed);
+    }
 
-        if consecutive_missed >= f.peer_lost_after {
-            out.end = EndReason::PeerLost(format!(
-                "{consecutive_missed} consecutive samples missed (from cycle {}); outputs put \
-                 at the safe value {safe}",
-                outage_start.unwrap_or(k)
+    /// Whether the run goes on after this cycle.
+    fn verdict(&mut self) -> bool {
+        let f = &self.prep.experiment.file;
+        if self.consecutive_missed >= f.peer_lost_after {
+            self.out.end = EndReason::PeerLost(format!(
+                "{} consecutive samples missed (from cycle {}); outputs put at the safe value {}",
+                self.consecutive_missed,
+                self.outage_start.unwrap_or(self.k),
+                self.safe
             ));
-            break;
+            return false;
         }
-        if out.end != EndReason::Completed {
-            break;
-        }
-        k += 1;
+        self.out.end == EndReason::Completed
     }
 
-    // Safe state, whatever happened.
-    let safe_frame = Downlink::new(DOWNLINK_SAFE, Header::new(k, clock.now(), 0), &[safe]);
-    let _ = port.send(&safe_frame);
-    // An outage still open at the end: how many cycles it took to reach the safe output
-    // (the closing safe frame counts if the fallback never got there).
-    if let Some(s) = outage_start {
-        out.cycles_to_safe = Some(outage_safe_at.unwrap_or(k).saturating_sub(s));
+    /// The safe state, whatever happened, and the run's totals.
+    fn finish(mut self) -> RunOutcome {
+        let safe_frame = Downlink::new(
+            DOWNLINK_SAFE,
+            Header::new(self.k, self.clock.now(), 0),
+            &[self.safe],
+        );
+        let _ = self.port.send(&safe_frame);
+        // An outage still open at the end: how many cycles it took to reach the safe
+        // output (the closing safe frame counts if the fallback never got there).
+        if let Some(s) = self.outage_start {
+            self.out.cycles_to_safe = Some(self.outage_safe_at.unwrap_or(self.k).saturating_sub(s));
+        }
+        self.out.metrics = self.acc.finish();
+        self.out.settling_time_s = self.settling.and_then(|s| s.settling_time());
+        self.out
     }
-    out.metrics = acc.finish();
-    out.settling_time_s = settling.and_then(|s| s.settling_time());
-    out
+}
+
+/// The instants of one cycle that go into its record.
+struct Times {
+    deadline: u64,
+    wake_latency: u64,
+    exchange: u64,
+    compute: u64,
+    sample_to_actuation: u64,
+    t_act: u64,
+}
+
+/// Status bits by name, for messages.
+pub fn status_words(status: u32) -> String {
+    const NAMES: [(u32, &str); 7] = [
+        (STATUS_OUTPUTS_SAFE, "outputs safe"),
+        (STATUS_OUTPUT_CLAMPED, "output clamped"),
+        (STATUS_WATCHDOG_TRIPPED, "watchdog tripped"),
+        (STATUS_INPUT_OUT_OF_RANGE, "input out of range"),
+        (STATUS_DEVICE_FAULT, "device fault"),
+        (STATUS_FRAME_REFUSED, "frame refused"),
+        (STATUS_SEQUENCE_GAP, "sequence gap"),
+    ];
+    let words: Vec<&str> = NAMES
+        .iter()
+        .filter(|(bit, _)| status & bit != 0)
+        .map(|(_, n)| *n)
+        .collect();
+    if words.is_empty() {
+        "no status bits".into()
+    } else {
+        words.join(", ")
+    }
 }

@@ -58,7 +58,9 @@ pub struct ExperimentFile {
     /// Reply timeout in realtime mode, as a fraction of the period.
     #[serde(default = "default_reply_fraction")]
     pub reply_timeout_fraction: f64,
-    /// Reply timeout in lockstep mode, ms of wall time.
+    /// Lockstep: how long the I/O process may leave a sample request unanswered before it
+    /// counts as lost and the run ends in the safe state, ms of wall time. Lockstep never
+    /// falls back on a late reply, so its trace does not depend on the machine's load.
     #[serde(default = "default_lockstep_timeout")]
     pub lockstep_timeout_ms: f64,
     /// Where tracking metrics are evaluated.
@@ -112,7 +114,7 @@ fn default_reply_fraction() -> f64 {
     0.5
 }
 fn default_lockstep_timeout() -> f64 {
-    1000.0
+    5000.0
 }
 
 /// A validated experiment.
@@ -138,6 +140,9 @@ pub struct Prepared {
     pub controller: Box<dyn Controller>,
     /// The reference.
     pub reference: Reference,
+    /// Realtime: busy-wait this long before each deadline (0: sleep only). The daemon
+    /// sets it from its wake-up plan; lockstep ignores it.
+    pub wake_spin_ns: u64,
 }
 
 impl Experiment {
@@ -290,6 +295,7 @@ impl Experiment {
             experiment: self.clone(),
             controller: self.file.controller.build(self.ts()).map_err(bad)?,
             reference: self.file.reference.build().map_err(bad)?,
+            wake_spin_ns: 0,
         })
     }
 }

@@ -1,15 +1,28 @@
-//! The long-lived daemon: a cycle thread (real-time, owns the I/O link) and the control
-//! service (ordinary thread). Between experiments the cycle thread holds the outputs safe
-//! and watches the I/O peer with a heartbeat; an experiment is handed over through a
-//! channel while idle, so nothing but atomics crosses threads during a run.
+//! The long-lived daemon's threads:
+//!
+//! - the **cycle thread** (SCHED_FIFO, pinned to the real-time core, memory locked) owns
+//!   the I/O link; between experiments it holds the outputs safe and watches the peer
+//!   with a heartbeat, and during one it runs [`crate::cycle::run`] and nothing else;
+//! - the **run thread** (ordinary, off the real-time core) prepares each run (its
+//!   directory and recorder) before handing it over, and writes its results (summary,
+//!   histograms, manifest, the recorder's last records) after it, so no disk work runs
+//!   at real-time priority;
+//! - the **telemetry thread** (ordinary, off the real-time core) takes the cycle's records
+//!   from a wait-free ring and publishes them over iceoryx2.
+//!
+//! Nothing but atomics and the ring crosses threads during a run; runs are handed over
+//! through channels while the cycle thread is idle.
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::Arc;
 use std::time::Duration;
 
-use hil_exchange::{DaemonLink, Endpoint, TelemetryPublisher};
-use hil_rt::{RtApplied, RtRequest};
+use hil_exchange::{
+    telemetry_ring, DaemonLink, Endpoint, TelemetryFeed, TelemetryPublisher, TelemetryTap,
+    TELEMETRY_RING,
+};
+use hil_rt::{RtApplied, RtRequest, TimerCalibration, WakeMode, WakePlan};
 use shm_schema::*;
 
 use crate::config::DaemonConfig;
@@ -19,7 +32,7 @@ use crate::summary::{create_run_dir, RtState, RunSummary};
 use hil_recorder::MANIFEST_FILE;
 use hil_recorder::{Manifest, Pacer, Recording, RecordingOptions, RecordingStats, StartTime};
 
-/// One experiment handed to the cycle thread.
+/// One experiment handed to the daemon.
 pub struct Job {
     /// What to run.
     pub prepared: Prepared,
@@ -27,7 +40,7 @@ pub struct Job {
     pub control: Arc<RunControl>,
 }
 
-/// What the cycle thread hands back after a run.
+/// What the daemon hands back after a run.
 pub struct Finished {
     /// The summary (already written to disk if `dir` is set).
     pub summary: RunSummary,
@@ -46,7 +59,7 @@ pub struct PeerWatch {
     pub last_status: AtomicU32,
 }
 
-/// Handles of a running cycle thread.
+/// Handles of the running daemon threads.
 pub struct CycleThread {
     /// Jobs in.
     pub jobs: Sender<Job>,
@@ -54,14 +67,31 @@ pub struct CycleThread {
     pub finished: Receiver<Finished>,
     /// Peer state.
     pub peer: Arc<PeerWatch>,
-    /// The thread.
+    /// The timer measured at start-up, if `wake = "auto"` asked for it.
+    pub calibration: Option<TimerCalibration>,
+    /// The cycle thread.
     pub handle: std::thread::JoinHandle<anyhow::Result<()>>,
 }
 
-/// The cycle's telemetry output: published without waiting in realtime mode; in lockstep
-/// a [`Pacer`] first lets the recorder catch up.
+/// A run as the cycle thread receives it: prepared, with its recorder already listening.
+struct CycleJob {
+    prepared: Prepared,
+    control: Arc<RunControl>,
+    pacer: Option<Pacer>,
+}
+
+/// A run as the cycle thread hands it back.
+struct CycleDone {
+    prepared: Prepared,
+    outcome: RunOutcome,
+    /// Telemetry records lost on the way to iceoryx2 during this run.
+    telemetry_dropped: u64,
+}
+
+/// The cycle's telemetry output: into the ring without waiting in realtime mode; in
+/// lockstep the cycle first lets the recorder (through the [`Pacer`]) and the ring catch up.
 struct TelemetryOut<'a> {
-    publisher: &'a mut TelemetryPublisher,
+    feed: &'a mut TelemetryFeed,
     pacer: Option<Pacer>,
 }
 
@@ -70,8 +100,14 @@ impl Observer for TelemetryOut<'_> {
     fn record(&mut self, rec: &shm_schema::Telemetry) {
         if let Some(p) = &self.pacer {
             p.wait_for_room(rec.header.seq);
+            let mut tries = 0u32;
+            // Lockstep only: virtual time can wait for the telemetry thread.
+            while self.feed.room() == 0 && tries < 200_000 {
+                std::thread::yield_now();
+                tries += 1;
+            }
         }
-        self.publisher.publish(rec);
+        self.feed.push(rec);
     }
 }
 
@@ -103,53 +139,307 @@ pub fn rt_request(cfg: &DaemonConfig, no_rt: bool) -> RtRequest {
     }
 }
 
-/// Starts the cycle thread. It applies `rt` to itself before opening anything; a refusal
-/// is returned here, before any experiment can run.
+/// Wake-ups measured at start-up for `wake = "auto"`: 0.3 s at 100 µs, enough for a
+/// 99.9th percentile.
+const CALIBRATION_SAMPLES: u64 = 3000;
+const CALIBRATION_PERIOD_NS: u64 = 100_000;
+
+/// What the cycle thread reports once it is set up.
+struct Ready {
+    applied: RtApplied,
+    calibration: Option<TimerCalibration>,
+    cpu_dma_latency_us: Option<i32>,
+}
+
+/// Starts the daemon's threads. The cycle thread applies `rt` to itself before opening
+/// anything; a refusal is returned here, before any experiment can run. Then the calling
+/// thread (the control service) leaves the real-time core, so nothing it or the threads
+/// it starts do runs there.
 pub fn spawn_cycle_thread(
     cfg: DaemonConfig,
     rt: RtRequest,
     no_rt: bool,
     shutdown: &'static AtomicBool,
 ) -> anyhow::Result<CycleThread> {
-    let (jobs_tx, jobs_rx) = mpsc::channel::<Job>();
-    let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+    let (feed, tap) = telemetry_ring(TELEMETRY_RING);
+
+    let (cycle_tx, cycle_rx) = mpsc::channel::<CycleJob>();
+    let (done_tx, done_rx) = mpsc::channel::<CycleDone>();
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<Ready, String>>();
     let peer = Arc::new(PeerWatch::default());
     let peer2 = peer.clone();
     // The stack must hold the prefault region plus the cycle's own frames.
     let stack = rt.prefault_stack_bytes + 4 * 1024 * 1024;
+    let cfg2 = cfg.clone();
     let handle = std::thread::Builder::new()
         .name("hil-cycle".into())
         .stack_size(stack)
-        .spawn(move || cycle_thread(cfg, rt, no_rt, shutdown, jobs_rx, fin_tx, ready_tx, peer2))?;
-    match ready_rx.recv() {
-        Ok(Ok(())) => Ok(CycleThread {
-            jobs: jobs_tx,
-            finished: fin_rx,
-            peer,
-            handle,
-        }),
+        .spawn(move || {
+            cycle_thread(
+                cfg2, rt, no_rt, shutdown, feed, cycle_rx, done_tx, ready_tx, peer2,
+            )
+        })?;
+    let ready = match ready_rx.recv() {
+        Ok(Ok(r)) => r,
         Ok(Err(msg)) => {
             let _ = handle.join();
-            Err(anyhow::anyhow!(msg))
+            return Err(anyhow::anyhow!(msg));
         }
-        Err(_) => match handle.join() {
-            Ok(Err(e)) => Err(e),
-            _ => Err(anyhow::anyhow!("the cycle thread died during setup")),
-        },
+        Err(_) => {
+            return match handle.join() {
+                Ok(Err(e)) => Err(e),
+                _ => Err(anyhow::anyhow!("the cycle thread died during setup")),
+            }
+        }
+    };
+    let rt_state = RtState {
+        priority: ready.applied.priority,
+        cpu: ready.applied.cpu,
+        memory_locked: ready.applied.memory_locked,
+        cpu_dma_latency_us: ready.cpu_dma_latency_us,
+        no_rt,
+        wake: None,
+        rt_throttle: hil_rt::setup::rt_throttle(),
+        throttle_warning: None,
+    };
+    let calibration = ready.calibration;
+    // The cycle thread is pinned now; everything else stays off its core.
+    hil_rt::leave_rt_core(rt_state.cpu);
+    spawn_telemetry_thread(&cfg.rig, tap, rt_state.cpu, shutdown)?;
+    let (jobs_tx, jobs_rx) = mpsc::channel::<Job>();
+    let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
+    std::thread::Builder::new()
+        .name("hil-runs".into())
+        .spawn(move || {
+            run_thread(
+                cfg,
+                rt_state,
+                calibration,
+                jobs_rx,
+                cycle_tx,
+                done_rx,
+                fin_tx,
+            )
+        })?;
+    Ok(CycleThread {
+        jobs: jobs_tx,
+        finished: fin_rx,
+        peer,
+        calibration,
+        handle,
+    })
+}
+
+/// Publishes what the cycle puts into the ring. Polls every half millisecond: at
+/// 100 kHz that is 50 records a round, far below the ring's size.
+fn spawn_telemetry_thread(
+    rig: &str,
+    mut tap: TelemetryTap,
+    rt_cpu: Option<usize>,
+    shutdown: &'static AtomicBool,
+) -> anyhow::Result<()> {
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+    let rig = rig.to_owned();
+    std::thread::Builder::new()
+        .name("hil-telemetry".into())
+        .spawn(move || {
+            hil_rt::leave_rt_core(rt_cpu);
+            let opened = Endpoint::new(&rig, "hil-daemon-telemetry")
+                .and_then(|ep| TelemetryPublisher::open(&ep).map(|p| (ep, p)));
+            let (_ep, mut publisher) = match opened {
+                Ok(x) => {
+                    let _ = ready_tx.send(Ok(()));
+                    x
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(format!("telemetry: {e}")));
+                    return;
+                }
+            };
+            let mut rounds = 0u64;
+            loop {
+                // New subscribers (a recorder for the next run, a live view) are connected
+                // here, never in the cycle.
+                if rounds.is_multiple_of(64) {
+                    publisher.connect();
+                }
+                rounds += 1;
+                if tap.forward(&mut publisher) == 0 {
+                    if shutdown.load(Ordering::Relaxed) && tap.counters().drained() {
+                        return;
+                    }
+                    std::thread::sleep(Duration::from_micros(500));
+                }
+            }
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(anyhow::anyhow!(e)),
+        Err(_) => Err(anyhow::anyhow!("the telemetry thread died during setup")),
     }
 }
 
-fn set_fifo(priority: Option<i32>) {
-    let (policy, prio) = match priority {
-        Some(p) => (libc::SCHED_FIFO, p),
-        None => (libc::SCHED_OTHER, 0),
+/// Prepares runs, hands them to the cycle thread, and writes their results.
+fn run_thread(
+    cfg: DaemonConfig,
+    rt_state: RtState,
+    calibration: Option<TimerCalibration>,
+    jobs: Receiver<Job>,
+    cycle: Sender<CycleJob>,
+    done: Receiver<CycleDone>,
+    finished: Sender<Finished>,
+) {
+    while let Ok(Job {
+        mut prepared,
+        control,
+    }) = jobs.recv()
+    {
+        let exp = &prepared.experiment;
+        let lockstep = exp.file.mode == Mode::Lockstep;
+        let mut rt_used = rt_state.clone();
+        if lockstep {
+            // Lockstep spins flat out at normal priority (see the cycle thread).
+            rt_used.priority = None;
+        } else if !rt_used.no_rt {
+            let plan = WakePlan::choose(
+                cfg.realtime.wake,
+                cfg.realtime.spin_us,
+                exp.period_ns,
+                calibration,
+                rt_used.rt_throttle,
+            );
+            // The exchange keeps the thread busy too: a few µs per cycle.
+            rt_used.throttle_warning =
+                plan.throttle_warning(exp.period_ns, 5_000, rt_used.rt_throttle);
+            if let Some(w) = &rt_used.throttle_warning {
+                eprintln!("hil-daemon: warning: {w}");
+            }
+            prepared.wake_spin_ns = plan.spin_ns;
+            rt_used.wake = Some(plan);
+        } else if cfg.realtime.wake != WakeMode::Sleep {
+            // Without real-time priority a spinning thread only competes with everything
+            // else; the timer is as late as the machine makes it.
+            let plan = WakePlan::choose(WakeMode::Sleep, None, exp.period_ns, None, None);
+            rt_used.wake = Some(plan);
+        }
+        // The run directory and the recorder exist before the first cycle, so every
+        // record has somewhere to go.
+        let started = StartTime::now();
+        let root = PathBuf::from(&cfg.output_dir);
+        let dir = create_run_dir(&root, &prepared.experiment.file.name);
+        let mut rec_error = None;
+        let recording = match (&dir, cfg.recording.enabled) {
+            (Ok(d), true) => match Recording::start(RecordingOptions {
+                rig: cfg.rig.clone(),
+                dir: d.clone(),
+                csv: cfg.recording.csv,
+                progress_every: (cfg.recording.progress_s > 0.0)
+                    .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
+                avoid_cpu: rt_state.cpu,
+                label: prepared.experiment.file.name.clone(),
+            }) {
+                Ok(r) => Some(r),
+                Err(e) => {
+                    rec_error = Some(format!("the recorder did not start: {e}"));
+                    None
+                }
+            },
+            _ => None,
+        };
+        // Realtime: publish and go on, a slow recorder loses records (counted) and the
+        // loop never waits. Lockstep has no deadline, so it waits for the recorder.
+        let pacer = if lockstep {
+            recording.as_ref().map(Recording::pacer)
+        } else {
+            None
+        };
+        if cycle
+            .send(CycleJob {
+                prepared,
+                control,
+                pacer,
+            })
+            .is_err()
+        {
+            return;
+        }
+        let Ok(CycleDone {
+            prepared,
+            outcome,
+            telemetry_dropped,
+        }) = done.recv()
+        else {
+            return;
+        };
+        let fin = write_results(
+            &cfg,
+            &prepared,
+            &outcome,
+            rt_used,
+            telemetry_dropped,
+            started,
+            dir,
+            recording,
+            rec_error,
+        );
+        if finished.send(fin).is_err() {
+            return;
+        }
+    }
+}
+
+/// Everything after the last cycle: the recorder's last records, the summary, the
+/// histograms and the manifest. Runs on the run thread, never at real-time priority.
+#[allow(clippy::too_many_arguments)]
+fn write_results(
+    cfg: &DaemonConfig,
+    prepared: &Prepared,
+    outcome: &RunOutcome,
+    rt_used: RtState,
+    telemetry_dropped: u64,
+    started: StartTime,
+    dir: std::io::Result<PathBuf>,
+    recording: Option<Recording>,
+    rec_error: Option<String>,
+) -> Finished {
+    let mut summary = RunSummary::new(&prepared.experiment, outcome, rt_used, telemetry_dropped);
+    let stats = match recording.map(|r| r.finish(outcome.cycles_done)) {
+        Some(Ok(st)) => Some(st),
+        Some(Err(e)) => failed_recording(outcome, format!("recording failed: {e}")),
+        None => rec_error.and_then(|e| failed_recording(outcome, e)),
     };
-    let param = libc::sched_param {
-        sched_priority: prio,
+    if let Some(st) = &stats {
+        summary.files.extend(st.files.iter().cloned());
+        summary.files.push(MANIFEST_FILE.into());
+    }
+    summary.recording = stats;
+    let written = dir.and_then(|d| {
+        summary.write_in(outcome, &d)?;
+        let manifest = Manifest::new(
+            started,
+            &cfg.rig,
+            prepared.experiment.file.seed,
+            serde_json::to_value(&prepared.experiment.file).unwrap_or_default(),
+            &prepared.experiment.text,
+            serde_json::to_value(cfg).unwrap_or_default(),
+            summary.recording.clone().unwrap_or_default(),
+            serde_json::to_value(&summary).unwrap_or_default(),
+        );
+        manifest.write(&d).map_err(std::io::Error::other)?;
+        Ok(d)
+    });
+    let (dir, write_error) = match written {
+        Ok(d) => (Some(d), None),
+        Err(e) => (
+            None,
+            Some(format!("writing results under {}: {e}", cfg.output_dir)),
+        ),
     };
-    // SAFETY: valid pointer to a live sched_param; failure leaves the policy unchanged.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), policy, &param) };
+    Finished {
+        summary,
+        dir,
+        write_error,
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -158,9 +448,10 @@ fn cycle_thread(
     rt: RtRequest,
     no_rt: bool,
     shutdown: &'static AtomicBool,
-    jobs: Receiver<Job>,
-    finished: Sender<Finished>,
-    ready: Sender<Result<(), String>>,
+    mut feed: TelemetryFeed,
+    jobs: Receiver<CycleJob>,
+    done: Sender<CycleDone>,
+    ready: Sender<Result<Ready, String>>,
     peer: Arc<PeerWatch>,
 ) -> anyhow::Result<()> {
     let applied: RtApplied = match hil_rt::apply_current_thread(&rt) {
@@ -188,29 +479,28 @@ fn cycle_thread(
         },
         _ => None,
     };
-    let rt_state = RtState {
-        priority: applied.priority,
-        cpu: applied.cpu,
-        memory_locked: applied.memory_locked,
-        cpu_dma_latency_us: cpu_latency
-            .as_ref()
-            .map(|_| cfg.realtime.cpu_dma_latency_us.unwrap_or(0)),
-        no_rt,
-    };
+    // Measured here, as the cycle will run: same thread, core, priority and idle states.
+    let calibration = (!no_rt && cfg.realtime.wake == WakeMode::Auto)
+        .then(|| hil_rt::calibrate_timer(CALIBRATION_PERIOD_NS, CALIBRATION_SAMPLES));
     let setup = (|| -> anyhow::Result<_> {
         let ep = Endpoint::new(&cfg.rig, "hil-daemon")?;
         let link = DaemonLink::open_daemon(&ep)?;
-        let telemetry = TelemetryPublisher::open(&ep)?;
-        Ok((ep, link, telemetry))
+        Ok((ep, link))
     })();
-    let (_ep, mut link, mut telemetry) = match setup {
+    let (_ep, mut link) = match setup {
         Ok(x) => x,
         Err(e) => {
             let _ = ready.send(Err(format!("{e:#}")));
             return Ok(());
         }
     };
-    let _ = ready.send(Ok(()));
+    let _ = ready.send(Ok(Ready {
+        applied: applied.clone(),
+        calibration,
+        cpu_dma_latency_us: cpu_latency
+            .as_ref()
+            .map(|_| cfg.realtime.cpu_dma_latency_us.unwrap_or(0)),
+    }));
 
     let safe = cfg.idle.safe_output;
     let heartbeat = Duration::from_millis(cfg.idle.heartbeat_ms);
@@ -248,51 +538,20 @@ fn cycle_thread(
             Err(mpsc::RecvTimeoutError::Timeout) => continue,
             Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
         };
-        let Job {
+        let CycleJob {
             mut prepared,
             control,
+            pacer,
         } = job;
         // Lockstep spins flat out: under SCHED_FIFO the kernel would throttle it (and
         // starve a simulator on the same core), and deadlines mean nothing there.
         let lockstep = prepared.experiment.file.mode == Mode::Lockstep;
         if lockstep && applied.priority.is_some() {
-            set_fifo(None);
+            let _ = hil_rt::set_current_thread_fifo(None);
         }
-        // Outside the cycle: the run directory and the recorder exist before the first
-        // cycle, so every record has somewhere to go.
-        let root = PathBuf::from(&cfg.output_dir);
-        let started = StartTime::now();
-        let dir = create_run_dir(&root, &prepared.experiment.file.name);
-        let mut rec_error = None;
-        let recording = match (&dir, cfg.recording.enabled) {
-            (Ok(d), true) => match Recording::start(RecordingOptions {
-                rig: cfg.rig.clone(),
-                dir: d.clone(),
-                csv: cfg.recording.csv,
-                progress_every: (cfg.recording.progress_s > 0.0)
-                    .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
-                avoid_cpu: applied.cpu,
-                label: prepared.experiment.file.name.clone(),
-            }) {
-                Ok(r) => Some(r),
-                Err(e) => {
-                    rec_error = Some(format!("the recorder did not start: {e}"));
-                    None
-                }
-            },
-            _ => None,
-        };
-        // Realtime: publish and go on, a slow recorder loses records (counted) and the
-        // loop never waits. Lockstep has no deadline, so it waits for the recorder.
-        // The recorder's subscriber exists now: connect to it here, not in cycle 0.
-        telemetry.connect();
-        let pacer = if lockstep {
-            recording.as_ref().map(Recording::pacer)
-        } else {
-            None
-        };
+        let dropped_before = feed.counters().dropped();
         let mut obs = TelemetryOut {
-            publisher: &mut telemetry,
+            feed: &mut feed,
             pacer,
         };
         let outcome = run(
@@ -304,51 +563,19 @@ fn cycle_thread(
             &Monotonic,
         );
         if lockstep && applied.priority.is_some() {
-            set_fifo(applied.priority);
+            let _ = hil_rt::set_current_thread_fifo(applied.priority);
         }
-        let mut rt_used = rt_state.clone();
-        if lockstep {
-            rt_used.priority = None;
+        let telemetry_dropped = feed.counters().dropped() - dropped_before;
+        if done
+            .send(CycleDone {
+                prepared,
+                outcome,
+                telemetry_dropped,
+            })
+            .is_err()
+        {
+            return Ok(());
         }
-        let mut summary =
-            RunSummary::new(&prepared.experiment, &outcome, rt_used, telemetry.dropped());
-        let stats = match recording.map(|r| r.finish(outcome.cycles_done)) {
-            Some(Ok(st)) => Some(st),
-            Some(Err(e)) => failed_recording(&outcome, format!("recording failed: {e}")),
-            None => rec_error.and_then(|e| failed_recording(&outcome, e)),
-        };
-        if let Some(st) = &stats {
-            summary.files.extend(st.files.iter().cloned());
-            summary.files.push(MANIFEST_FILE.into());
-        }
-        summary.recording = stats;
-        let written = dir.and_then(|d| {
-            summary.write_in(&outcome, &d)?;
-            let manifest = Manifest::new(
-                started,
-                &cfg.rig,
-                prepared.experiment.file.seed,
-                serde_json::to_value(&prepared.experiment.file).unwrap_or_default(),
-                &prepared.experiment.text,
-                serde_json::to_value(&cfg).unwrap_or_default(),
-                summary.recording.clone().unwrap_or_default(),
-                serde_json::to_value(&summary).unwrap_or_default(),
-            );
-            manifest.write(&d).map_err(std::io::Error::other)?;
-            Ok(d)
-        });
-        let (dir, write_error) = match written {
-            Ok(d) => (Some(d), None),
-            Err(e) => (
-                None,
-                Some(format!("writing results under {}: {e}", cfg.output_dir)),
-            ),
-        };
-        let _ = finished.send(Finished {
-            summary,
-            dir,
-            write_error,
-        });
         next_hb = 0;
     }
 }

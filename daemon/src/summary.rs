@@ -111,6 +111,15 @@ pub struct RtState {
     pub cpu_dma_latency_us: Option<i32>,
     /// Set when started with `--no-rt`.
     pub no_rt: bool,
+    /// How the cycle waited for its deadlines, and why (realtime runs).
+    #[serde(default)]
+    pub wake: Option<hil_rt::WakePlan>,
+    /// The kernel's RT throttling in force (`sched_rt_runtime_us` / `_period_us`).
+    #[serde(default)]
+    pub rt_throttle: Option<hil_rt::setup::RtThrottle>,
+    /// Set when that throttling was expected to stall this run's cycle thread.
+    #[serde(default)]
+    pub throttle_warning: Option<String>,
 }
 
 impl RunSummary {

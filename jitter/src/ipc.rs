@@ -156,7 +156,13 @@ pub fn peer(rig: &str, wait: Wait, cpu: Option<usize>, priority: Option<i32>) ->
     let link = IoLink::open_io(&ep)?;
     match wait {
         Wait::Busy => {
-            serve(&link, &mut Echo, stop, PollPolicy::default(), monotonic_ns)?;
+            // The raw round trip: the peer busy-polls through every period, no pacing.
+            let policy = PollPolicy {
+                wake_guard: None,
+                spin_for: Duration::from_secs(3600),
+                ..PollPolicy::default()
+            };
+            serve(&link, &mut Echo, stop, policy, monotonic_ns)?;
         }
         Wait::Event => {
             let ev = Events::open(&ep, "io", "daemon")?;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use crate::{SimConfig, Simulator, DEFAULT_SIM_CONFIG};
 use anyhow::{Context, Result};
 use clap::Parser;
-use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
+use hil_exchange::{serve, Endpoint, IoLink};
 
 /// Serve the daemon of one rig with a simulated plant, until SIGINT/SIGTERM.
 #[derive(Parser, Debug)]
@@ -18,14 +18,15 @@ struct Args {
     /// Rig name; overrides the file's.
     #[arg(long)]
     rig: Option<String>,
-    /// Pin to this core (keep it off the daemon's).
+    /// Pin to this core (keep it off the daemon's); overrides `realtime.cpu`.
     #[arg(long)]
     cpu: Option<usize>,
-    /// Run at this SCHED_FIFO priority (below the daemon's), with memory locked, as a
-    /// DAQ driver would. Only for rates where it sleeps between deadlines (periods well
-    /// above the 200 µs wake guard): spinning under SCHED_FIFO is throttled by the kernel.
+    /// SCHED_FIFO priority, below the daemon's; overrides `realtime.priority`.
     #[arg(long)]
     priority: Option<i32>,
+    /// Run at normal priority whatever the file says (unprivileged users, tests).
+    #[arg(long)]
+    no_rt: bool,
     /// Spin through each period instead of sleeping until just before the next deadline.
     #[arg(long)]
     no_pacing: bool,
@@ -63,40 +64,51 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
         return Ok(());
     }
     let stop = hil_rt::shutdown::install().context("installing signal handlers")?;
-    if args.cpu.is_some() || args.priority.is_some() {
-        hil_rt::apply_current_thread(&hil_rt::RtRequest {
-            cpu: args.cpu,
-            priority: args.priority,
-            lock_memory: args.priority.is_some(),
-            prefault_stack_bytes: if args.priority.is_some() {
-                256 * 1024
-            } else {
-                0
-            },
-            ..Default::default()
-        })
-        .context("real-time setup")?;
+    let mut rt = config.realtime.clone();
+    if args.cpu.is_some() {
+        rt.cpu = args.cpu;
     }
-    let mut policy = PollPolicy::default();
-    if args.no_pacing {
-        policy.wake_guard = None;
+    if args.priority.is_some() {
+        rt.priority = args.priority;
     }
+    if args.no_rt {
+        rt.priority = None;
+    }
+    rt.no_pacing |= args.no_pacing;
+    rt.validate().map_err(anyhow::Error::msg)?;
+    let applied = match rt.apply() {
+        Ok(a) => a,
+        // Only the file's default asked for it: a simulator at normal priority still
+        // answers correctly, it just misses more deadlines, and says so.
+        Err(e) if args.priority.is_none() && rt.priority.is_some() => {
+            eprintln!(
+                "hil-plant-sim: real-time setup refused ({e}); running at normal priority                  (--no-rt says so without this warning)"
+            );
+            rt.priority = None;
+            rt.apply().context("setup at normal priority")?
+        }
+        Err(e) => return Err(e).context("real-time setup"),
+    };
+    let policy = applied.policy;
     let ep = Endpoint::new(&config.rig, "hil-plant-sim")?;
     let link = IoLink::open_io(&ep)?;
     eprintln!(
-        "hil-plant-sim: serving rig {:?} with {:?} (from {origin})",
-        config.rig, config.plant
+        "hil-plant-sim: serving rig {:?} with {:?} (from {origin}); {}",
+        config.rig,
+        config.plant,
+        applied.describe()
     );
     let mut sim = Simulator::new(config);
     let stats = serve(&link, &mut sim, stop, policy, hil_rt::monotonic_ns)?;
     eprintln!(
-        "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults, {} paced sleeps",
+        "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults, {} paced sleeps, {} idle sleeps",
         hil_rt::shutdown::signal_name().unwrap_or("request"),
         stats.frames,
         stats.refused,
         stats.send_failures,
         sim.faults(),
-        stats.paced_sleeps
+        stats.paced_sleeps,
+        stats.idle_sleeps
     );
     Ok(())
 }

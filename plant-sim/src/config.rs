@@ -18,6 +18,9 @@ pub struct SimConfig {
     /// Output handling, as a DAQ driver would do it.
     #[serde(default)]
     pub io: IoSection,
+    /// Priority, core and pacing of the process (the systemd unit reads them from here).
+    #[serde(default)]
+    pub realtime: hil_exchange::PeerRealtime,
 }
 
 /// Output handling.
@@ -88,6 +91,7 @@ impl SimConfig {
             detail,
         };
         shm_schema::ServiceNames::new(&cfg.rig).map_err(|e| invalid(format!("rig: {e}")))?;
+        cfg.realtime.validate().map_err(invalid)?;
         let io = &cfg.io;
         if !(io.output_min.is_finite()
             && io.output_max.is_finite()

@@ -24,7 +24,12 @@ pub struct Simulator {
     faults: u64,
     applied: f64,
     sticky_status: u32,
+    skipped_periods: u64,
 }
+
+/// Most periods one request catches up on (10 s at 100 kHz): beyond that the daemon has
+/// been gone for long, and the plant resumes from where it is.
+const MAX_CATCH_UP: u64 = 1_000_000;
 
 impl Simulator {
     /// A simulator for `config`. The plant is built when an experiment begins, for the
@@ -41,12 +46,18 @@ impl Simulator {
             faults: 0,
             applied,
             sticky_status: STATUS_OUTPUTS_SAFE,
+            skipped_periods: 0,
         }
     }
 
     /// Faults counted since start.
     pub fn faults(&self) -> u64 {
         self.faults
+    }
+
+    /// Periods the plant advanced on its own because the daemon skipped their cycles.
+    pub fn skipped_periods(&self) -> u64 {
+        self.skipped_periods
     }
 
     fn answer(&mut self, kind: u32, seq: u64, now_ns: u64) -> Uplink {
@@ -105,6 +116,19 @@ impl IoHandler for Simulator {
                 }
                 if seq != self.next_actuation {
                     self.sticky_status |= STATUS_SEQUENCE_GAP;
+                }
+                if seq > self.next_actuation {
+                    // The daemon skipped cycles (overruns): a real stage kept moving with
+                    // the output held meanwhile, so the simulated one does too, and a
+                    // realtime run's physics follows the wall clock.
+                    let behind = (seq - self.next_actuation).min(MAX_CATCH_UP);
+                    if let Some(p) = self.plant.as_mut() {
+                        for _ in 0..behind {
+                            p.step(self.applied);
+                        }
+                    }
+                    self.skipped_periods += behind;
+                    self.next_actuation = seq;
                 }
                 let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
                 if let Some(p) = self.plant.as_mut() {

@@ -10,10 +10,13 @@ pub mod cyclictest;
 pub mod hist;
 pub mod setup;
 pub mod shutdown;
+pub mod wake;
 pub mod wakeup;
 
 pub use clock::{monotonic_ns, sleep_until, sleep_until_spin, PeriodicClock};
 pub use hist::{LatencyHistogram, Percentiles};
 pub use setup::{
-    apply_current_thread, probe, MissingPrivilege, RtApplied, RtRequest, RtSetupError,
+    apply_current_thread, leave_rt_core, probe, set_current_thread_fifo, MissingPrivilege,
+    RtApplied, RtRequest, RtSetupError,
 };
+pub use wake::{calibrate_timer, wait_until, TimerCalibration, WakeMode, WakePlan};

@@ -525,6 +525,43 @@ fn priority_hint(p: i32) -> String {
     }
 }
 
+/// Sets the calling thread's policy: SCHED_FIFO at `priority`, or SCHED_OTHER for `None`.
+/// The one place the project changes a thread's policy after its real-time setup.
+pub fn set_current_thread_fifo(priority: Option<i32>) -> Result<(), Errno> {
+    let (policy, prio) = match priority {
+        Some(p) => (libc::SCHED_FIFO, p),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let param = libc::sched_param {
+        sched_priority: prio,
+    };
+    // SAFETY: valid pointer to a live sched_param; failure leaves the policy unchanged.
+    let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), policy, &param) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(Errno::from_raw(rc))
+    }
+}
+
+/// Makes the calling thread an ordinary one that stays off the real-time core `rt_cpu`:
+/// SCHED_OTHER, and every allowed core but that one (all of them if it is the only one).
+/// A thread inherits its creator's policy and affinity, so helper threads call this
+/// first.
+pub fn leave_rt_core(rt_cpu: Option<usize>) {
+    let _ = set_current_thread_fifo(None);
+    let Some(avoid) = rt_cpu else { return };
+    let cpus: Vec<usize> = (0..present_cpus()).filter(|&c| c != avoid).collect();
+    if cpus.is_empty() {
+        return;
+    }
+    let mut set = CpuSet::new();
+    for c in cpus {
+        let _ = set.set(c);
+    }
+    let _ = sched_setaffinity(Pid::from_raw(0), &set);
+}
+
 /// Timer slack of the calling thread in ns (`PR_GET_TIMERSLACK`).
 pub fn timer_slack_ns() -> u64 {
     // SAFETY: PR_GET_TIMERSLACK takes no pointers.

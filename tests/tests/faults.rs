@@ -92,7 +92,8 @@ fn killed_simulator_in_lockstep_ends_the_run_safe_within_one_cycle() {
     assert_eq!(code, 2, "a lost peer is a fault: {s}");
     assert_eq!(s["end"]["reason"], "peer-lost", "{s}");
     assert!(s["fault"].as_bool().unwrap());
-    assert!(s["missed_samples"].as_u64().unwrap() >= 5, "{s}");
+    // Lockstep never falls back: the first unanswered request ends the run, lost.
+    assert_eq!(s["missed_samples"].as_u64().unwrap(), 1, "{s}");
     // Safe output applied in the very cycle that missed its sample.
     assert_eq!(s["cycles_to_safe"], 0, "{s}");
     assert!(s["cycles_done"].as_u64().unwrap() < s["cycles_planned"].as_u64().unwrap());
