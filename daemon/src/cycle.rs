@@ -31,6 +31,13 @@ impl Observer for hil_exchange::TelemetryPublisher {
     }
 }
 
+impl Observer for hil_exchange::TelemetryFeed {
+    #[inline]
+    fn record(&mut self, rec: &Telemetry) {
+        self.push(rec);
+    }
+}
+
 /// Keeps records in a vector whose capacity was reserved beforehand; records beyond the
 /// capacity are counted, not stored, so the cycle never reallocates.
 pub struct Recorder {
@@ -159,6 +166,8 @@ pub struct RunOutcome {
     /// the first cycle that sent the safe output (0: the very cycle that missed its
     /// sample); `None` if the run did not end in an outage.
     pub cycles_to_safe: Option<u64>,
+    /// Wall time from the handshake's end to the closing SAFE frame, ns.
+    pub elapsed_ns: u64,
 }
 
 /// The clock the cycle reads and sleeps on. Real time uses CLOCK_MONOTONIC; tests
@@ -302,6 +311,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             settling_time_s: None,
             timing: Timing::new(),
             cycles_to_safe: None,
+            elapsed_ns: 0,
         };
         let safe = f.limits.safe_output;
         let settling = f.evaluation.settling_band.map(SettlingTracker::new);
@@ -699,6 +709,13 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
 
     /// The safe state, whatever happened, and the run's totals.
     fn finish(mut self) -> RunOutcome {
+        let now = self.clock.now();
+        let began = if self.realtime {
+            self.start.saturating_sub(10 * self.period.max(100_000))
+        } else {
+            self.start
+        };
+        self.out.elapsed_ns = now.saturating_sub(began);
         let safe_frame = Downlink::new(
             DOWNLINK_SAFE,
             Header::new(self.k, self.clock.now(), 0),
@@ -748,3 +765,7 @@ pub fn status_words(status: u32) -> String {
         words.join(", ")
     }
 }
+
+#[cfg(test)]
+#[path = "cycle_tests.rs"]
+mod tests;

@@ -71,6 +71,13 @@ pub struct RunSummary {
     pub telemetry_dropped: u64,
     /// Cycles from the start of the final outage to the safe output.
     pub cycles_to_safe: Option<u64>,
+    /// Wall time of the cycles, s (realtime: the run's length plus its 1 ms lead-in;
+    /// lockstep: how long virtual time took).
+    #[serde(default)]
+    pub elapsed_s: f64,
+    /// Cycles per second of wall time (lockstep throughput).
+    #[serde(default)]
+    pub cycles_per_s: f64,
     /// Tracking metrics.
     pub tracking: Tracking,
     /// Timing percentiles, ns.
@@ -150,6 +157,12 @@ impl RunSummary {
             io_status_seen: outcome.io_status_seen,
             telemetry_dropped,
             cycles_to_safe: outcome.cycles_to_safe,
+            elapsed_s: outcome.elapsed_ns as f64 * 1e-9,
+            cycles_per_s: if outcome.elapsed_ns > 0 {
+                outcome.cycles_done as f64 / (outcome.elapsed_ns as f64 * 1e-9)
+            } else {
+                0.0
+            },
             tracking: Tracking {
                 window_start_s: outcome.eval_start_s,
                 samples: m.n,

@@ -113,6 +113,37 @@ enum Cmd {
         #[arg(long, short)]
         output_dir: Option<PathBuf>,
     },
+    /// The whole benchmark in one run: cyclictest and a raw iceoryx2 round trip as
+    /// anchors, the daemon's loop against the simulator at 10, 20, 50 and 100 kHz, the
+    /// papers' loop in real time against lockstep, lockstep throughput and idle I/O peers;
+    /// one table of ratios, JSON and plots.
+    Bench {
+        /// Directory for everything it writes (default: bench-<UTC time>).
+        #[arg(long, short)]
+        output_dir: Option<PathBuf>,
+        /// Scale every duration (1: 60 s at 10 kHz, 30 s at the other rates).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// Core of the daemon and cyclictest.
+        #[arg(long, default_value_t = 1)]
+        cpu: usize,
+        /// SCHED_FIFO priority of the daemon and cyclictest.
+        #[arg(long, default_value_t = 80)]
+        priority: i32,
+        /// Core of the I/O peers.
+        #[arg(long, default_value_t = 0)]
+        peer_cpu: usize,
+        /// Leave RT throttling as it is (by default it is turned off for the runs that
+        /// spin through whole periods, 50 kHz and up, and restored after each).
+        #[arg(long)]
+        keep_throttling: bool,
+        /// The cyclictest program.
+        #[arg(long, default_value = "cyclictest")]
+        cyclictest: String,
+        /// Rewrite this README's bench section with the table.
+        #[arg(long)]
+        readme: Option<PathBuf>,
+    },
     /// The peer of `ipc` (started by it).
     #[command(hide = true)]
     IpcPeer {
@@ -404,6 +435,48 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
             print!("{}", side_by_side(&cols));
             Ok(0)
         }
+        Cmd::Bench {
+            output_dir,
+            scale,
+            cpu,
+            priority,
+            peer_cpu,
+            keep_throttling,
+            cyclictest,
+            readme,
+        } => {
+            if !(scale > 0.0 && scale <= 10.0) {
+                bail!("--scale must be in (0, 10], got {scale}");
+            }
+            check_rt(&RtRequest {
+                priority: Some(priority),
+                cpu: Some(cpu),
+                lock_memory: true,
+                ..RtRequest::default()
+            })?;
+            let stop = hil_rt::shutdown::install()?;
+            let out = output_dir
+                .unwrap_or_else(|| PathBuf::from(format!("bench-{}", crate::bench::utc_stamp())));
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let report = crate::bench::run(
+                &crate::bench::BenchOptions {
+                    out: out.clone(),
+                    scale,
+                    cpu,
+                    priority,
+                    peer_cpu,
+                    unthrottle: !keep_throttling,
+                    cyclictest,
+                    readme,
+                    command: command.rsplit('/').next().unwrap_or(&command).to_owned(),
+                },
+                stop,
+            )?;
+            println!("{}", crate::bench::markdown(&report));
+            eprintln!("written to {} (bench.json, bench.md, plots)", out.display());
+            let missed = report.rows.iter().filter(|r| r.met == Some(false)).count();
+            Ok(if missed > 0 { 3 } else { 0 })
+        }
         Cmd::IpcPeer {
             rig,
             wait,
@@ -493,7 +566,8 @@ fn run_ipc_mode(
 }
 
 /// This program again, as `ipc-peer`: `hil-jitter ipc-peer` or `hil jitter ipc-peer`.
-fn peer_command() -> Result<std::process::Command> {
+/// This program's `ipc-peer` (itself, or the multi-call `hil jitter`).
+pub fn peer_command() -> Result<std::process::Command> {
     let me = std::env::current_exe().context("locating this program")?;
     let mut cmd = std::process::Command::new(&me);
     let standalone = me

@@ -80,3 +80,84 @@ seed = 7
         a.metrics.max_abs_error
     );
 }
+
+/// Busy threads, two per core, at normal priority, until dropped.
+struct Hogs {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Hogs {
+    fn on_every_core() -> Self {
+        use std::sync::atomic::Ordering;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let threads = (0..2 * cores)
+            .map(|i| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    // SAFETY: a zeroed cpu_set_t with one core set, for this thread only.
+                    unsafe {
+                        let mut set: libc::cpu_set_t = std::mem::zeroed();
+                        libc::CPU_SET(i % cores, &mut set);
+                        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+                    }
+                    let mut x = 0u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+#[test]
+fn lockstep_is_bit_identical_with_every_core_busy() {
+    // Virtual time must not depend on load: with CPU hogs on both cores the simulator
+    // and the loop are descheduled for whole time slices, and the trace stays the same.
+    let sim_config = "rig = \"default\"\n[plant]\nkind = \"nano-op65\"\nweight_perturbation = 0.15\nnoise_std = 0.002\nseed = 11\n";
+    let rig = rig("bitload");
+    let _sim = SimProcess::start(&rig, Some(sim_config));
+    let exp = table_3_1_experiment(50.0, 100_000.0, 0.2, 2.0);
+    let (b, rec_b) = run_in_process(sim_config, &exp);
+    let hogs = Hogs::on_every_core();
+    let (a, rec_a) = run_over_iceoryx2(&rig, &exp);
+    drop(hogs);
+    assert_eq!(a.end, EndReason::Completed, "{:?}", a.end);
+    assert_eq!(a.missed_samples, 0);
+    assert_eq!(rec_a.records.len(), rec_b.records.len());
+    for (x, y) in rec_a.records.iter().zip(&rec_b.records) {
+        assert_eq!(x.header.seq, y.header.seq);
+        assert_eq!(
+            x.y.to_bits(),
+            y.y.to_bits(),
+            "cycle {}: y differs",
+            x.header.seq
+        );
+        assert_eq!(
+            x.u.to_bits(),
+            y.u.to_bits(),
+            "cycle {}: u differs",
+            x.header.seq
+        );
+    }
+    assert_eq!(a.metrics, b.metrics);
+    println!(
+        "{} cycles bit-identical under load; exchange p99.9 {} µs",
+        rec_a.records.len(),
+        a.timing.summary().exchange.p999 / 1000
+    );
+}

@@ -1,0 +1,1107 @@
+//! `hil-jitter bench`: in one invocation, the anchors this machine allows (cyclictest, a
+//! raw iceoryx2 round trip) and the daemon's own loop against the simulator at 10, 20, 50
+//! and 100 kHz, the papers' loop in real time against the same loop in lockstep, lockstep
+//! throughput and the idle I/O peers' CPU, as one table of ratios against the anchors.
+//!
+//! Each loop runs as users run it: `hil-daemon --once` and `hil-plant-sim` (or `hil-daq`
+//! with the board emulator) as separate processes with their shipped configurations.
+//! Speed targets are judged only as ratios to anchors measured in the same run, never as
+//! absolute times, so a slower machine moves both sides.
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use hil_rt::setup::RtThrottle;
+use hil_rt::Percentiles;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// What to run and where.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Directory for the JSON, tables, plots and every run's files.
+    pub out: PathBuf,
+    /// Durations scaled by this factor (1: the full bench; tests use a small one).
+    pub scale: f64,
+    /// Core of the daemon and of cyclictest.
+    pub cpu: usize,
+    /// Their SCHED_FIFO priority.
+    pub priority: i32,
+    /// Core of the I/O peers.
+    pub peer_cpu: usize,
+    /// Turn RT throttling off for the runs that spin through whole periods (50 kHz and
+    /// up), restoring it after each.
+    pub unthrottle: bool,
+    /// The cyclictest program.
+    pub cyclictest: String,
+    /// Rewrite the section between `<!-- bench:begin -->` and `<!-- bench:end -->`.
+    pub readme: Option<PathBuf>,
+    /// The command line, for the record.
+    pub command: String,
+}
+
+/// The machine the figures belong to.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Machine {
+    /// `uname -r`.
+    pub kernel: String,
+    /// Preemption model (`PREEMPT_DYNAMIC`, `PREEMPT_RT`, …) from the kernel's version
+    /// string, with the dynamic mode in force where debugfs shows it.
+    pub preemption: String,
+    /// CPU model.
+    pub cpu_model: String,
+    /// Online cores.
+    pub cores: usize,
+    /// Hypervisor, if the CPU reports one.
+    pub virtualised: bool,
+    /// `isolcpus` (/sys/devices/system/cpu/isolated), empty when none.
+    pub isolated: String,
+    /// `nohz_full`, empty when none.
+    pub nohz_full: String,
+    /// RT throttling when the bench started.
+    pub throttle: Option<RtThrottle>,
+}
+
+/// One figure of the table.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Row {
+    /// What was measured.
+    pub what: String,
+    /// The value, in `unit`.
+    pub value: f64,
+    /// Its unit.
+    pub unit: String,
+    /// The anchor it is compared with, if any: (label, value in `unit`).
+    pub anchor: Option<(String, f64)>,
+    /// value ÷ anchor.
+    pub ratio: Option<f64>,
+    /// The goal, in words (`≤ 0.5× cyclictest`), if there is one.
+    pub target: Option<String>,
+    /// Whether the goal was met.
+    pub met: Option<bool>,
+    /// Conditions (throttling off, …).
+    pub note: String,
+}
+
+/// Everything one bench run produced.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BenchReport {
+    /// UTC time of the start.
+    pub started_utc: String,
+    /// The command that made it.
+    pub command: String,
+    /// Where.
+    pub machine: Machine,
+    /// The table.
+    pub rows: Vec<Row>,
+    /// Percentiles of each latency distribution, ns, by name.
+    pub distributions: Vec<(String, Percentiles)>,
+    /// Parts that could not run, and why.
+    pub skipped: Vec<String>,
+}
+
+/// Reads the facts of this machine.
+pub fn machine() -> Machine {
+    let read = |p: &str| std::fs::read_to_string(p).unwrap_or_default();
+    let uname_v = read("/proc/sys/kernel/version");
+    let model = if uname_v.contains("PREEMPT_RT") {
+        "PREEMPT_RT"
+    } else if uname_v.contains("PREEMPT_DYNAMIC") {
+        "PREEMPT_DYNAMIC"
+    } else if uname_v.contains("PREEMPT") {
+        "PREEMPT"
+    } else {
+        "none (voluntary)"
+    };
+    // debugfs shows the dynamic mode as "none voluntary (full) lazy".
+    let dynamic = read("/sys/kernel/debug/sched/preempt");
+    let mode = dynamic
+        .split_whitespace()
+        .find(|w| w.starts_with('('))
+        .map(|w| w.trim_matches(|c| c == '(' || c == ')').to_owned());
+    let cpuinfo = read("/proc/cpuinfo");
+    let cpu_model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_else(|| "unknown".into());
+    let virtualised = cpuinfo
+        .lines()
+        .any(|l| l.starts_with("flags") && l.split_whitespace().any(|f| f == "hypervisor"));
+    Machine {
+        kernel: read("/proc/sys/kernel/osrelease").trim().to_owned(),
+        preemption: match mode {
+            Some(m) => format!("{model} ({m})"),
+            None => model.to_owned(),
+        },
+        cpu_model,
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        virtualised,
+        isolated: read("/sys/devices/system/cpu/isolated").trim().to_owned(),
+        nohz_full: read("/sys/devices/system/cpu/nohz_full")
+            .trim()
+            .replace("(null)", ""),
+        throttle: hil_rt::setup::rt_throttle(),
+    }
+}
+
+impl Machine {
+    /// One line for tables and plots.
+    pub fn line(&self) -> String {
+        let throttle = match self.throttle {
+            Some(t) if t.is_unlimited() => "RT throttling off".to_owned(),
+            Some(t) => format!("sched_rt_runtime_us = {} of {}", t.runtime_us, t.period_us),
+            None => "RT throttling unknown".to_owned(),
+        };
+        format!(
+            "{} core{} {} ({}), kernel {} {}, isolcpus {}, nohz_full {}, {throttle}",
+            self.cores,
+            if self.cores == 1 { "" } else { "s" },
+            self.cpu_model,
+            if self.virtualised { "VM" } else { "bare metal" },
+            self.kernel,
+            self.preemption,
+            if self.isolated.is_empty() {
+                "none"
+            } else {
+                &self.isolated
+            },
+            if self.nohz_full.is_empty() {
+                "none"
+            } else {
+                &self.nohz_full
+            },
+        )
+    }
+}
+
+const THROTTLE_RUNTIME: &str = "/proc/sys/kernel/sched_rt_runtime_us";
+
+/// RT throttling off while alive; the previous value is written back on drop.
+pub struct ThrottleOff {
+    previous: Option<String>,
+}
+
+impl ThrottleOff {
+    /// Writes -1 unless throttling is off already. Needs root.
+    pub fn engage() -> Result<Self> {
+        let now = std::fs::read_to_string(THROTTLE_RUNTIME)
+            .with_context(|| format!("reading {THROTTLE_RUNTIME}"))?;
+        if now.trim() == "-1" {
+            return Ok(Self { previous: None });
+        }
+        std::fs::write(THROTTLE_RUNTIME, "-1")
+            .with_context(|| format!("writing -1 to {THROTTLE_RUNTIME} (needs root)"))?;
+        Ok(Self {
+            previous: Some(now.trim().to_owned()),
+        })
+    }
+}
+
+impl Drop for ThrottleOff {
+    fn drop(&mut self) {
+        if let Some(p) = &self.previous {
+            if let Err(e) = std::fs::write(THROTTLE_RUNTIME, p) {
+                eprintln!("hil-jitter bench: could not restore {THROTTLE_RUNTIME} = {p}: {e}");
+            }
+        }
+    }
+}
+
+/// How to start the project's other programs: this binary's siblings, or the multi-call
+/// `hil` with a subcommand.
+fn program(name: &str, sub: &str) -> Result<Command> {
+    let me = std::env::current_exe().context("locating this program")?;
+    let dir = me.parent().context("this program's directory")?;
+    let stem = me.file_name().map(|n| n.to_string_lossy().into_owned());
+    if stem.as_deref() == Some("hil") || stem.as_deref().is_some_and(|s| s.starts_with("hil-under"))
+    {
+        let mut c = Command::new(&me);
+        c.arg(sub);
+        return Ok(c);
+    }
+    let sibling = dir.join(name);
+    if sibling.is_file() {
+        return Ok(Command::new(sibling));
+    }
+    let hil = dir.join("hil");
+    if hil.is_file() {
+        let mut c = Command::new(hil);
+        c.arg(sub);
+        return Ok(c);
+    }
+    bail!(
+        "{name} is not beside {} (build the workspace)",
+        me.display()
+    )
+}
+
+/// A child process stopped (SIGTERM, then SIGKILL) on drop.
+struct Proc {
+    child: Child,
+    what: &'static str,
+}
+
+impl Proc {
+    fn spawn(mut cmd: Command, what: &'static str, log: &Path) -> Result<Self> {
+        let log = std::fs::File::create(log)?;
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {what}"))?;
+        Ok(Self { child, what })
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// utime + stime so far, s.
+    fn cpu_s(&self) -> Option<f64> {
+        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).ok()?;
+        let rest = &stat[stat.rfind(')')? + 2..];
+        let f: Vec<&str> = rest.split_whitespace().collect();
+        let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+        // SAFETY: sysconf has no preconditions.
+        let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+        Some(ticks / hz)
+    }
+
+    fn stop(&mut self) {
+        // SAFETY: kill on a pid we own.
+        unsafe { libc::kill(self.pid(), libc::SIGTERM) };
+        let until = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < until {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        eprintln!("hil-jitter bench: {} ignored SIGTERM; killed", self.what);
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            self.stop();
+        }
+    }
+}
+
+/// The experiment of the loop benchmarks: integral action plus feedforward and the
+/// nominal inverse, stable at every rate (kp = 3 is unstable below ~46.5 kHz), tracking
+/// the dissertation's 10 Hz, 25 µm sine.
+fn timing_experiment(name: &str, rate_hz: f64, duration_s: f64) -> String {
+    format!(
+        r#"name = "{name}"
+mode = "realtime"
+rate_hz = {rate_hz:.1}
+duration_s = {duration_s}
+on_missed_sample = "hold"
+# This VM's host pauses it for milliseconds now and then: a lost peer is 100 ms silent.
+peer_lost_after = {lost}
+[evaluation]
+skip_s = {skip}
+[limits]
+output_min = -20.0
+output_max = 150.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = 10.0
+[controller]
+kind = "pi-ff"
+kp = 0.0
+ki = 50.0
+g = 1.0
+inverse = "nano-op65"
+"#,
+        lost = (rate_hz * 0.1) as u64,
+        skip = (duration_s * 0.2).min(2.0),
+    )
+}
+
+/// Table 3.1's loop: PI kp = 3, ki = 50, g = 1 with the nominal inverse, at `freq` Hz.
+fn papers_experiment(
+    name: &str,
+    mode: &str,
+    rate_hz: f64,
+    freq: f64,
+    duration: Option<f64>,
+) -> (String, f64) {
+    // The integrator settles within ~1 s; evaluated over the last two periods.
+    let duration = duration.unwrap_or(1.2f64.max(3.0 / freq) + 2.0 / freq);
+    (
+        format!(
+            r#"name = "{name}"
+mode = "{mode}"
+rate_hz = {rate_hz:.1}
+duration_s = {duration}
+on_missed_sample = "hold"
+peer_lost_after = {lost}
+[evaluation]
+last_periods = 2.0
+[limits]
+output_min = -20.0
+output_max = 150.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = {freq:.1}
+[controller]
+kind = "pi-ff"
+kp = 3.0
+ki = 50.0
+g = 1.0
+inverse = "nano-op65"
+"#,
+            lost = (rate_hz * 0.1) as u64,
+        ),
+        duration,
+    )
+}
+
+struct Bench<'a> {
+    opts: &'a BenchOptions,
+    stop: &'static AtomicBool,
+    rig_base: String,
+    runs: usize,
+    report: BenchReport,
+}
+
+/// The percentiles of `metric` in a daemon summary.
+fn pct(summary: &Value, metric: &str) -> Option<Percentiles> {
+    serde_json::from_value(summary["timing"][metric].clone()).ok()
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1000.0
+}
+
+impl Bench<'_> {
+    fn rig(&mut self) -> String {
+        self.runs += 1;
+        format!("{}-{}", self.rig_base, self.runs)
+    }
+
+    fn dir(&self, name: &str) -> Result<PathBuf> {
+        let d = self.opts.out.join(name);
+        std::fs::create_dir_all(&d)?;
+        Ok(d)
+    }
+
+    fn secs(&self, full: f64) -> f64 {
+        (full * self.opts.scale).max(0.5)
+    }
+
+    fn row(&mut self, row: Row) {
+        let verdict = match row.met {
+            Some(true) => " (met)",
+            Some(false) => " (NOT met)",
+            None => "",
+        };
+        eprintln!(
+            "hil-jitter bench: {}: {:.3} {}{}",
+            row.what, row.value, row.unit, verdict
+        );
+        self.report.rows.push(row);
+    }
+
+    fn daemon_config(&self, rig: &str, dir: &Path) -> Result<PathBuf> {
+        let text = format!(
+            r#"rig = "{rig}"
+output_dir = "{}"
+[realtime]
+priority = {}
+cpu = {}
+lock_memory = true
+prefault_stack_kib = 256
+cpu_dma_latency_us = 0
+wake = "auto"
+[idle]
+heartbeat_ms = 100
+safe_output = 0.0
+[recording]
+enabled = true
+csv = false
+progress_s = 0.0
+"#,
+            dir.join("runs").display(),
+            self.opts.priority,
+            self.opts.cpu
+        );
+        let p = dir.join("daemon.toml");
+        std::fs::write(&p, text)?;
+        Ok(p)
+    }
+
+    fn start_sim(&self, rig: &str, dir: &Path) -> Result<Proc> {
+        let text =
+            hil_plant_sim_default().replace("rig = \"default\"", &format!("rig = \"{rig}\""));
+        let cfg = dir.join("sim.toml");
+        std::fs::write(
+            &cfg,
+            text.replace("cpu = 0", &format!("cpu = {}", self.opts.peer_cpu)),
+        )?;
+        let mut cmd = program("hil-plant-sim", "plant-sim")?;
+        cmd.arg("--config").arg(&cfg);
+        let p = Proc::spawn(cmd, "hil-plant-sim", &dir.join("plant-sim.log"))?;
+        // Its timer calibration takes 0.3 s; the daemon waits up to 2 s for READY anyway.
+        std::thread::sleep(Duration::from_millis(600));
+        Ok(p)
+    }
+
+    /// One `hil-daemon --once` run; returns its summary.
+    fn daemon_once(&mut self, rig: &str, dir: &Path, experiment: &str) -> Result<Value> {
+        let cfg = self.daemon_config(rig, dir)?;
+        let exp = dir.join("experiment.toml");
+        std::fs::write(&exp, experiment)?;
+        let mut cmd = program("hil-daemon", "daemon")?;
+        cmd.arg("--config")
+            .arg(&cfg)
+            .arg("--once")
+            .arg(&exp)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("daemon.log"))?);
+        let out = cmd.output().context("running hil-daemon --once")?;
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let summary: Value = serde_json::from_str(stdout.trim()).with_context(|| {
+            format!(
+                "hil-daemon gave no summary (exit {}); see {}",
+                out.status,
+                dir.join("daemon.log").display()
+            )
+        })?;
+        std::fs::write(dir.join("summary.json"), stdout.as_bytes())?;
+        Ok(summary)
+    }
+
+    fn cyclictest(&mut self) -> Option<Percentiles> {
+        if !hil_rt::cyclictest::available(&self.opts.cyclictest) {
+            self.report.skipped.push(format!(
+                "cyclictest: {} is not installed (Debian package rt-tests)",
+                self.opts.cyclictest
+            ));
+            return None;
+        }
+        let secs = self.secs(60.0).round().max(1.0) as u64;
+        let cfg = hil_rt::cyclictest::CyclictestConfig {
+            binary: self.opts.cyclictest.clone(),
+            priority: Some(self.opts.priority),
+            cpu: Some(self.opts.cpu),
+            interval_us: 100,
+            loops: None,
+            duration_s: Some(secs),
+            histogram_us: crate::compare::CYCLICTEST_BUCKETS_US,
+            mlock: true,
+            extra_args: Vec::new(),
+        };
+        eprintln!("hil-jitter bench: cyclictest {}", cfg.args().join(" "));
+        match hil_rt::cyclictest::run(&cfg) {
+            Ok(run) => {
+                let _ = std::fs::write(self.opts.out.join("cyclictest-100us.txt"), &run.stdout);
+                let p = run.percentiles;
+                self.report
+                    .distributions
+                    .push(("cyclictest 10 kHz".into(), p));
+                Some(p)
+            }
+            Err(e) => {
+                self.report.skipped.push(format!("cyclictest: {e}"));
+                None
+            }
+        }
+    }
+
+    fn raw_ipc(&mut self) -> Result<Percentiles> {
+        let secs = self.secs(30.0);
+        let opts = crate::ipc::IpcOptions {
+            wait: crate::ipc::Wait::Busy,
+            period_ns: 100_000,
+            loops: (secs * 10_000.0) as u64,
+            rt: hil_rt::RtRequest {
+                lock_memory: true,
+                prefault_stack_bytes: 256 * 1024,
+                prefault_heap_bytes: 0,
+                priority: Some(self.opts.priority),
+                cpu: Some(self.opts.cpu),
+            },
+            peer_cpu: Some(self.opts.peer_cpu),
+            peer_priority: Some(70),
+        };
+        eprintln!(
+            "hil-jitter bench: raw iceoryx2 round trip, {} s at 10 kHz",
+            secs
+        );
+        let progress = std::sync::Arc::new(crate::ipc::IpcProgress::default());
+        let peer = crate::app::peer_command()?;
+        let stop = self.stop;
+        let opts2 = opts.clone();
+        // The measuring thread becomes SCHED_FIFO; keep this one as it is.
+        let run = std::thread::Builder::new()
+            .name("bench-ipc".into())
+            .spawn(move || crate::ipc::run(&opts2, peer, stop, progress))?
+            .join()
+            .map_err(|_| anyhow::anyhow!("the ipc thread panicked"))??;
+        let p = run.hist.percentiles();
+        crate::output::write_hist(&self.opts.out, "ipc-busy-100us", &run.hist)?;
+        self.report
+            .distributions
+            .push(("raw iceoryx2 round trip".into(), p));
+        Ok(p)
+    }
+
+    /// The daemon's loop at `rate_hz` for `secs`; returns its summary.
+    fn daemon_loop(&mut self, rate_hz: f64, secs: f64) -> Result<(Value, bool)> {
+        let label = format!("{}khz", rate_hz / 1000.0);
+        let dir = self.dir(&format!("loop-{label}"))?;
+        let rig = self.rig();
+        // Spinning through whole periods (the 20 µs and 10 µs periods): the kernel would
+        // stall both loop and peer 50 ms every second.
+        let unthrottled = self.opts.unthrottle && rate_hz >= 50_000.0;
+        let _guard = if unthrottled {
+            Some(ThrottleOff::engage()?)
+        } else {
+            None
+        };
+        let _sim = self.start_sim(&rig, &dir)?;
+        eprintln!(
+            "hil-jitter bench: daemon loop at {} kHz for {secs} s{}",
+            rate_hz / 1000.0,
+            if unthrottled {
+                ", RT throttling off"
+            } else {
+                ""
+            }
+        );
+        let exp = timing_experiment(&format!("bench-{label}"), rate_hz, secs);
+        let s = self.daemon_once(&rig, &dir, &exp)?;
+        Ok((s, unthrottled))
+    }
+
+    fn papers_loop(&mut self, freq: f64, mode: &str) -> Result<Value> {
+        let dir = self.dir(&format!("papers-{freq}hz-{mode}"))?;
+        let rig = self.rig();
+        let realtime = mode == "realtime";
+        let _guard = if realtime && self.opts.unthrottle {
+            Some(ThrottleOff::engage()?)
+        } else {
+            None
+        };
+        let _sim = self.start_sim(&rig, &dir)?;
+        let (exp, _) = papers_experiment(
+            &format!("papers-{freq}hz-{mode}"),
+            mode,
+            50_000.0,
+            freq,
+            None,
+        );
+        self.daemon_once(&rig, &dir, &exp)
+    }
+
+    fn lockstep_throughput(&mut self) -> Result<Value> {
+        let dir = self.dir("lockstep")?;
+        let rig = self.rig();
+        let _sim = self.start_sim(&rig, &dir)?;
+        let secs = self.secs(1.5);
+        let (exp, _) = papers_experiment(
+            "lockstep-throughput",
+            "lockstep",
+            200_000.0,
+            10.0,
+            Some(secs),
+        );
+        self.daemon_once(&rig, &dir, &exp)
+    }
+
+    /// CPU of an idle I/O peer beside an idle daemon, over `secs`.
+    fn idle_cpu(&mut self, peer: &str, secs: f64) -> Result<f64> {
+        let dir = self.dir(&format!("idle-{peer}"))?;
+        let rig = self.rig();
+        let mut procs = Vec::new();
+        let peer_proc = match peer {
+            "plant-sim" => self.start_sim(&rig, &dir)?,
+            _ => {
+                let link = dir.join("board.tty");
+                let mut emu = program("hil-daq-emulator", "daq-emulator")?;
+                emu.arg("--link")
+                    .arg(&link)
+                    .arg("--cpu")
+                    .arg(self.opts.peer_cpu.to_string());
+                procs.push(Proc::spawn(
+                    emu,
+                    "hil-daq-emulator",
+                    &dir.join("emulator.log"),
+                )?);
+                let until = Instant::now() + Duration::from_secs(5);
+                while !link.exists() && Instant::now() < until {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                let cfg = dir.join("daq.toml");
+                std::fs::write(
+                    &cfg,
+                    hil_daq_default()
+                        .replace("rig = \"default\"", &format!("rig = \"{rig}\""))
+                        .replace("/dev/ttyACM0", &link.display().to_string()),
+                )?;
+                let mut daq = program("hil-daq", "daq")?;
+                daq.arg("--config").arg(&cfg);
+                Proc::spawn(daq, "hil-daq", &dir.join("daq.log"))?
+            }
+        };
+        let cfg = self.daemon_config(&rig, &dir)?;
+        let mut d = program("hil-daemon", "daemon")?;
+        d.arg("--config").arg(&cfg);
+        let _daemon = Proc::spawn(d, "hil-daemon", &dir.join("daemon.log"))?;
+        // Past start-up (calibrations, handshakes) before measuring.
+        std::thread::sleep(Duration::from_secs(2));
+        let c0 = peer_proc.cpu_s().context("reading the peer's CPU time")?;
+        let t0 = Instant::now();
+        std::thread::sleep(Duration::from_secs_f64(secs));
+        let c1 = peer_proc.cpu_s().context("reading the peer's CPU time")?;
+        Ok(100.0 * (c1 - c0) / t0.elapsed().as_secs_f64())
+    }
+}
+
+fn hil_plant_sim_default() -> String {
+    // The simulator's shipped default, read from the program itself so the bench runs
+    // what users run.
+    program("hil-plant-sim", "plant-sim")
+        .ok()
+        .and_then(|mut c| c.arg("--print-config").output().ok())
+        .map(|o| {
+            String::from_utf8_lossy(&o.stdout)
+                .lines()
+                .filter(|l| !l.starts_with("# from "))
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+        .unwrap_or_default()
+}
+
+fn hil_daq_default() -> String {
+    program("hil-daq", "daq")
+        .ok()
+        .and_then(|mut c| c.arg("--print-config").output().ok())
+        .map(|o| {
+            String::from_utf8_lossy(&o.stdout)
+                .lines()
+                .filter(|l| !l.starts_with("# from "))
+                .collect::<Vec<_>>()
+                .join("\n")
+        })
+        .unwrap_or_default()
+}
+
+fn ratio_row(
+    what: &str,
+    value: f64,
+    unit: &str,
+    anchor: Option<(&str, f64)>,
+    target: Option<(&str, f64)>,
+    note: &str,
+) -> Row {
+    let ratio = anchor.and_then(|(_, a)| (a > 0.0).then(|| value / a));
+    let met = match (target, ratio) {
+        (Some((_, limit)), Some(r)) => Some(r <= limit),
+        _ => None,
+    };
+    Row {
+        what: what.into(),
+        value,
+        unit: unit.into(),
+        anchor: anchor.map(|(l, v)| (l.to_owned(), v)),
+        ratio,
+        target: target.map(|(t, _)| t.to_owned()),
+        met,
+        note: note.into(),
+    }
+}
+
+fn plain_row(what: &str, value: f64, unit: &str, target: Option<(&str, bool)>, note: &str) -> Row {
+    Row {
+        what: what.into(),
+        value,
+        unit: unit.into(),
+        anchor: None,
+        ratio: None,
+        target: target.map(|(t, _)| t.to_owned()),
+        met: target.map(|(_, m)| m),
+        note: note.into(),
+    }
+}
+
+/// Runs the whole bench.
+pub fn run(opts: &BenchOptions, stop: &'static AtomicBool) -> Result<BenchReport> {
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let mut b = Bench {
+        opts,
+        stop,
+        rig_base: format!("bench-{}", std::process::id()),
+        runs: 0,
+        report: BenchReport {
+            started_utc: utc_now(),
+            command: opts.command.clone(),
+            machine: machine(),
+            rows: Vec::new(),
+            distributions: Vec::new(),
+            skipped: Vec::new(),
+        },
+    };
+    let ct = b.cyclictest();
+    let raw = b.raw_ipc()?;
+    b.row(plain_row(
+        "raw iceoryx2 round trip p99 (busy poll, 10 kHz)",
+        us(raw.p99),
+        "µs",
+        None,
+        &format!("p50 {:.1} µs, p99.9 {:.1} µs", us(raw.p50), us(raw.p999)),
+    ));
+    if let Some(c) = ct {
+        b.row(plain_row(
+            "cyclictest wake-up p99 (10 kHz)",
+            us(c.p99),
+            "µs",
+            None,
+            &format!(
+                "p50 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+                us(c.p50),
+                us(c.p999),
+                us(c.max)
+            ),
+        ));
+    }
+    for (rate, full_s) in [
+        (10_000.0, 60.0),
+        (20_000.0, 30.0),
+        (50_000.0, 30.0),
+        (100_000.0, 30.0),
+    ] {
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted");
+        }
+        let secs = b.secs(full_s);
+        let (s, unthrottled) = b.daemon_loop(rate, secs)?;
+        let khz = rate / 1000.0;
+        let note = format!(
+            "{secs} s{}; {}",
+            if unthrottled {
+                ", RT throttling off"
+            } else {
+                ""
+            },
+            s["realtime"]["wake"]["reason"].as_str().unwrap_or("")
+        );
+        let cycles = s["cycles_planned"].as_f64().unwrap_or(0.0).max(1.0);
+        let lost =
+            s["missed_samples"].as_f64().unwrap_or(0.0) + s["overruns"].as_f64().unwrap_or(0.0);
+        let lost_pct = 100.0 * lost / cycles;
+        let wake = pct(&s, "wake_latency").unwrap_or_default();
+        let exch = pct(&s, "exchange").unwrap_or_default();
+        b.report
+            .distributions
+            .push((format!("hil-daemon wake-up {khz} kHz"), wake));
+        b.report
+            .distributions
+            .push((format!("hil-daemon exchange {khz} kHz"), exch));
+        let end = s["end"]["reason"].as_str().unwrap_or("?").to_owned();
+        if rate == 10_000.0 {
+            if let Some(c) = ct {
+                b.row(ratio_row(
+                    "10 kHz wake-up p99",
+                    us(wake.p99),
+                    "µs",
+                    Some(("cyclictest p99", us(c.p99))),
+                    Some(("≤ 0.5× cyclictest", 0.5)),
+                    &note,
+                ));
+                b.row(ratio_row(
+                    "10 kHz wake-up p99.9",
+                    us(wake.p999),
+                    "µs",
+                    Some(("cyclictest p99.9", us(c.p999))),
+                    Some(("≤ 1.0× cyclictest", 1.0)),
+                    &note,
+                ));
+            }
+            b.row(ratio_row(
+                "10 kHz exchange p99",
+                us(exch.p99),
+                "µs",
+                Some(("raw iceoryx2 p99", us(raw.p99))),
+                Some(("≤ 1.5× raw iceoryx2", 1.5)),
+                &note,
+            ));
+        }
+        let target = match rate as u64 {
+            10_000 => Some(("< 0.1 %", lost_pct < 0.1)),
+            50_000 => Some(("< 0.5 %", lost_pct < 0.5)),
+            _ => None,
+        };
+        b.row(plain_row(
+            &format!("{khz} kHz missed samples + overruns"),
+            lost_pct,
+            "%",
+            target,
+            &format!(
+                "{} missed, {} overruns of {} cycles; wake-up p99 {:.1} µs, exchange p99 {:.1} µs; end: {end}",
+                s["missed_samples"], s["overruns"], cycles, us(wake.p99), us(exch.p99)
+            ),
+        ));
+    }
+    for freq in [10.0, 100.0] {
+        let rt = b.papers_loop(freq, "realtime")?;
+        let ls = b.papers_loop(freq, "lockstep")?;
+        let e_rt = rt["tracking"]["max_abs_error"].as_f64().unwrap_or(f64::NAN);
+        let e_ls = ls["tracking"]["max_abs_error"].as_f64().unwrap_or(f64::NAN);
+        let mut row = ratio_row(
+            &format!("Table 3.1 PI at {freq} Hz, realtime 50 kHz: max |e|"),
+            e_rt,
+            "µm",
+            Some(("lockstep 50 kHz", e_ls)),
+            None,
+            &format!(
+                "{} missed, {} overruns; RT throttling off: {}",
+                rt["missed_samples"], rt["overruns"], opts.unthrottle
+            ),
+        );
+        row.target = Some("within 5 % of lockstep".into());
+        row.met = row.ratio.map(|r| (r - 1.0).abs() <= 0.05);
+        b.row(row);
+    }
+    let ls = b.lockstep_throughput()?;
+    let cps = ls["cycles_per_s"].as_f64().unwrap_or(0.0);
+    b.row(plain_row(
+        "lockstep throughput over iceoryx2 (demo experiment, recorded)",
+        cps,
+        "cycles/s",
+        Some(("≥ 300000", cps >= 300_000.0)),
+        &format!(
+            "{} cycles in {:.2} s",
+            ls["cycles_done"],
+            ls["elapsed_s"].as_f64().unwrap_or(0.0)
+        ),
+    ));
+    let idle_s = b.secs(5.0);
+    for peer in ["plant-sim", "daq"] {
+        match b.idle_cpu(peer, idle_s) {
+            Ok(pct) => b.row(plain_row(
+                &format!("idle hil-{peer} CPU beside an idle daemon"),
+                pct,
+                "% of a core",
+                Some(("< 5 %", pct < 5.0)),
+                &format!("over {idle_s} s"),
+            )),
+            Err(e) => b.report.skipped.push(format!("idle hil-{peer}: {e:#}")),
+        }
+    }
+    let report = b.report;
+    write_outputs(opts, &report)?;
+    Ok(report)
+}
+
+/// The UTC time as `YYYYMMDDTHHMMSSZ`, for directory names.
+pub fn utc_stamp() -> String {
+    utc_now().replace(['-', ':'], "")
+}
+
+fn utc_now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let days = secs / 86_400;
+    let (h, m, s) = (secs % 86_400 / 3600, secs % 3600 / 60, secs % 60);
+    // Civil from days (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let mo = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = if mo <= 2 { y + 1 } else { y };
+    format!("{y:04}-{mo:02}-{d:02}T{h:02}:{m:02}:{s:02}Z")
+}
+
+fn fmt_value(v: f64, unit: &str) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    match unit {
+        "cycles/s" => format!("{:.0} cycles/s", v),
+        "%" | "% of a core" => format!("{v:.3} {unit}"),
+        "µm" => format!("{v:.4} µm"),
+        _ => format!("{v:.1} {unit}"),
+    }
+}
+
+/// The Markdown table (the README's timing section).
+pub fn markdown(r: &BenchReport) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Measured by `{}` on {} ({}).\n",
+        r.command,
+        r.machine.line(),
+        r.started_utc
+    );
+    s.push_str("| measurement | value | against | ratio | goal | met |\n");
+    s.push_str("|---|---:|---|---:|---|:---:|\n");
+    for row in &r.rows {
+        let against = row.anchor.as_ref().map_or(String::new(), |(l, v)| {
+            format!("{l} {}", fmt_value(*v, &row.unit))
+        });
+        let ratio = row.ratio.map_or(String::new(), |x| format!("{x:.2}"));
+        let met = match row.met {
+            Some(true) => "yes",
+            Some(false) => "**no**",
+            None => "",
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} |",
+            row.what,
+            fmt_value(row.value, &row.unit),
+            against,
+            ratio,
+            row.target.as_deref().unwrap_or(""),
+            met
+        );
+    }
+    s.push('\n');
+    for row in &r.rows {
+        if !row.note.is_empty() {
+            let _ = writeln!(s, "- {}: {}", row.what, row.note);
+        }
+    }
+    for sk in &r.skipped {
+        let _ = writeln!(s, "- not measured: {sk}");
+    }
+    s
+}
+
+/// The README markers around the generated section.
+pub const README_BEGIN: &str =
+    "<!-- bench:begin (generated by hil-jitter bench --readme; do not edit) -->";
+/// The end marker.
+pub const README_END: &str = "<!-- bench:end -->";
+
+/// `readme` with the section between the markers replaced by `section`.
+pub fn splice_readme(readme: &str, section: &str) -> Result<String> {
+    let (Some(b), Some(e)) = (readme.find(README_BEGIN), readme.find(README_END)) else {
+        bail!("the README has no {README_BEGIN} … {README_END} section");
+    };
+    if e < b {
+        bail!("the README's bench markers are out of order");
+    }
+    Ok(format!(
+        "{}{README_BEGIN}\n{section}{}",
+        &readme[..b],
+        &readme[e..]
+    ))
+}
+
+fn write_outputs(opts: &BenchOptions, r: &BenchReport) -> Result<()> {
+    std::fs::write(
+        opts.out.join("bench.json"),
+        serde_json::to_string_pretty(r)?,
+    )?;
+    let md = markdown(r);
+    std::fs::write(opts.out.join("bench.md"), &md)?;
+    let dists: Vec<crate::report::Dist> = r
+        .distributions
+        .iter()
+        .filter(|(n, _)| !n.contains("exchange"))
+        .map(|(n, p)| crate::report::Dist {
+            label: n.clone(),
+            source: opts.out.clone(),
+            percentiles: *p,
+            hist: None,
+        })
+        .collect();
+    if !dists.is_empty() {
+        crate::plots::write(
+            &opts.out.join("wake-up"),
+            &format!("wake-up latency: {}", r.machine.line()),
+            &dists,
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    if let Some(readme) = &opts.readme {
+        let text = std::fs::read_to_string(readme)
+            .with_context(|| format!("reading {}", readme.display()))?;
+        std::fs::write(readme, splice_readme(&text, &md)?)
+            .with_context(|| format!("writing {}", readme.display()))?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_readme_section_is_replaced_between_its_markers() {
+        let readme = format!("a\n{README_BEGIN}\nold\n{README_END}\nb\n");
+        let out = splice_readme(&readme, "new\n").unwrap();
+        assert_eq!(out, format!("a\n{README_BEGIN}\nnew\n{README_END}\nb\n"));
+        assert!(splice_readme("no markers", "x").is_err());
+    }
+
+    #[test]
+    fn utc_is_iso() {
+        let t = utc_now();
+        assert_eq!(t.len(), 20, "{t}");
+        assert!(t.ends_with('Z') && t.as_bytes()[10] == b'T', "{t}");
+    }
+
+    #[test]
+    fn ratio_rows_judge_against_their_anchor() {
+        let r = ratio_row(
+            "x",
+            10.0,
+            "µs",
+            Some(("a", 40.0)),
+            Some(("≤ 0.5×", 0.5)),
+            "",
+        );
+        assert_eq!(r.ratio, Some(0.25));
+        assert_eq!(r.met, Some(true));
+        let r = ratio_row(
+            "x",
+            30.0,
+            "µs",
+            Some(("a", 40.0)),
+            Some(("≤ 0.5×", 0.5)),
+            "",
+        );
+        assert_eq!(r.met, Some(false));
+        let md = markdown(&BenchReport {
+            started_utc: "t".into(),
+            command: "c".into(),
+            machine: machine(),
+            rows: vec![r],
+            distributions: vec![],
+            skipped: vec!["y".into()],
+        });
+        assert!(
+            md.contains("| x | 30.0 µs | a 40.0 µs | 0.75 | ≤ 0.5× | **no** |"),
+            "{md}"
+        );
+        assert!(md.contains("not measured: y"), "{md}");
+    }
+}

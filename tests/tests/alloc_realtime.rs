@@ -1,0 +1,154 @@
+//! Zero heap allocations per cycle in realtime mode with the daemon's whole telemetry path
+//! attached: the ring, the thread that publishes over iceoryx2, the recorder writing the
+//! run's files, and a live subscriber (as `hil-jitter live` is) that attaches mid-run.
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use hil_daemon::cycle::{run, EndReason, Monotonic, RunControl};
+use hil_daemon::experiment::Experiment;
+use hil_exchange::{telemetry_ring, DaemonLink, Endpoint, TelemetryPublisher, TelemetrySubscriber};
+use hil_recorder::{Recording, RecordingOptions};
+use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_tests::*;
+
+#[global_allocator]
+static ALLOC: CountingAllocator = CountingAllocator::new();
+
+fn realtime_experiment(cycles: u64) -> Experiment {
+    let text = format!(
+        r#"
+name = "alloc-realtime"
+mode = "realtime"
+rate_hz = 10000.0
+duration_s = {}
+on_missed_sample = "hold"
+peer_lost_after = 100000
+[limits]
+output_min = -20.0
+output_max = 150.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = 10.0
+[controller]
+kind = "pi-ff"
+kp = 0.0
+ki = 50.0
+g = 1.0
+inverse = "nano-op65"
+"#,
+        cycles as f64 / 10_000.0
+    );
+    Experiment::parse(&text, "test").unwrap()
+}
+
+#[test]
+fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
+    assert!(is_installed(), "counting allocator not installed");
+    let rig = rig("allocrt");
+    let _sim = SimProcess::start(&rig, None);
+    let ep = Endpoint::new(&rig, "test-daemon").unwrap();
+    let mut link = DaemonLink::open_daemon(&ep).unwrap();
+    let (mut feed, mut tap) = telemetry_ring(hil_exchange::TELEMETRY_RING);
+    let done = Arc::new(AtomicBool::new(false));
+    let forwarder = {
+        let rig = rig.clone();
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let ep = Endpoint::new(&rig, "test-telemetry").unwrap();
+            let mut publisher = TelemetryPublisher::open(&ep).unwrap();
+            let mut n = 0u64;
+            while !done.load(Ordering::Relaxed) {
+                publisher.connect();
+                n += tap.forward(&mut publisher) as u64;
+                std::thread::sleep(Duration::from_micros(500));
+            }
+            n + tap.forward(&mut publisher) as u64
+        })
+    };
+    let shutdown = AtomicBool::new(false);
+    let out_dir = std::env::temp_dir().join(format!("{rig}-runs"));
+    let mut measure = |cycles: u64, live: bool| {
+        let exp = realtime_experiment(cycles);
+        let mut prep = exp.prepare().unwrap();
+        let dir = out_dir.join(format!("run-{cycles}-{live}"));
+        std::fs::create_dir_all(&dir).unwrap();
+        let recording = Recording::start(RecordingOptions {
+            rig: rig.clone(),
+            dir,
+            csv: false,
+            progress_every: None,
+            avoid_cpu: None,
+            label: "alloc".into(),
+        })
+        .unwrap();
+        // A live view attaches a third of the way in, from another process's point of
+        // view: another thread with its own node.
+        let attach = live.then(|| {
+            let rig = rig.clone();
+            std::thread::spawn(move || {
+                std::thread::sleep(Duration::from_secs_f64(cycles as f64 / 30_000.0));
+                let ep = Endpoint::new(&rig, "test-live").unwrap();
+                let mut sub = TelemetrySubscriber::open(&ep).unwrap();
+                let until = std::time::Instant::now() + Duration::from_millis(300);
+                let mut got = 0u64;
+                while std::time::Instant::now() < until {
+                    while let Ok(Some(_)) = sub.try_recv() {
+                        got += 1;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                got
+            })
+        });
+        let ctl = RunControl::default();
+        let (out, counts) = count_in_this_thread(|| {
+            run(&mut link, &mut prep, &mut feed, &ctl, &shutdown, &Monotonic)
+        });
+        let live_got = attach.map(|h| h.join().unwrap());
+        let stats = recording.finish(out.cycles_done).unwrap();
+        (out, counts, live_got, stats)
+    };
+    // Warm-up until the simulator answers: first use of the ports and lazy state allocate.
+    let until = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let (out, c, _, _) = measure(2_000, false);
+        println!("warm-up: {:?}, {c:?}", out.end);
+        if out.end == EndReason::Completed {
+            break;
+        }
+        assert!(
+            matches!(out.end, EndReason::NoPeer(_)) && std::time::Instant::now() < until,
+            "{:?}",
+            out.end
+        );
+    }
+    // Same experiment, two lengths, a live subscriber attaching during both: setup and
+    // teardown allocate the same either way, so any difference is the extra cycles'.
+    let mut counts = Vec::new();
+    for cycles in [5_000u64, 15_000] {
+        let (out, c, live_got, stats) = measure(cycles, true);
+        assert_eq!(out.end, EndReason::Completed, "{:?}", out.end);
+        println!(
+            "{cycles} cycles: {c:?}; live subscriber got {:?} records; recorder wrote {} of {}",
+            live_got, stats.records_written, stats.records_expected
+        );
+        assert!(live_got.unwrap() > 0, "the live subscriber saw the run");
+        assert!(stats.records_written > 0, "the recorder wrote the run");
+        counts.push((cycles, c));
+    }
+    done.store(true, Ordering::Relaxed);
+    let forwarded = forwarder.join().unwrap();
+    assert!(forwarded > 0);
+    let (n_short, short) = counts[0];
+    let (n_long, long) = counts[1];
+    assert_eq!(
+        (long.allocs, long.reallocs),
+        (short.allocs, short.reallocs),
+        "{} extra realtime cycles allocated {} times",
+        n_long - n_short,
+        long.allocs as i64 - short.allocs as i64
+    );
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
