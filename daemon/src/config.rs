@@ -50,9 +50,13 @@ pub struct RecordingSection {
     #[serde(default = "yes")]
     pub enabled: bool,
     /// Also write CSV (about 3 times the size of the .npy file, and most of the
-    /// recorder's CPU).
+    /// recorder's CPU) for runs of up to `csv_max_cycles` cycles.
     #[serde(default = "yes")]
     pub csv: bool,
+    /// Longer runs write only `telemetry.npy` (NumPy, MATLAB and pandas read it): a 1.5 s demo at
+    /// 200 kHz would otherwise write 55 MB of text.
+    #[serde(default = "default_csv_max")]
+    pub csv_max_cycles: u64,
     /// Progress line on the daemon's stderr every this many seconds (0: none).
     #[serde(default = "default_progress")]
     pub progress_s: f64,
@@ -60,6 +64,9 @@ pub struct RecordingSection {
 
 fn yes() -> bool {
     true
+}
+fn default_csv_max() -> u64 {
+    100_000
 }
 fn default_progress() -> f64 {
     10.0
@@ -70,6 +77,7 @@ impl Default for RecordingSection {
         Self {
             enabled: true,
             csv: true,
+            csv_max_cycles: default_csv_max(),
             progress_s: default_progress(),
         }
     }

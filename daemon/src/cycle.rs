@@ -24,13 +24,6 @@ pub trait Observer {
     fn record(&mut self, rec: &Telemetry);
 }
 
-impl Observer for hil_exchange::TelemetryPublisher {
-    #[inline]
-    fn record(&mut self, rec: &Telemetry) {
-        self.publish(rec);
-    }
-}
-
 impl Observer for hil_exchange::TelemetryFeed {
     #[inline]
     fn record(&mut self, rec: &Telemetry) {

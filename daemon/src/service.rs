@@ -230,8 +230,9 @@ pub fn spawn_cycle_thread(
     })
 }
 
-/// Publishes what the cycle puts into the ring. Polls every half millisecond: at
-/// 100 kHz that is 50 records a round, far below the ring's size.
+/// Publishes what the cycle puts into the ring, in batches. Polls every millisecond: at
+/// 100 kHz that is 100 records a round, far below the ring's size, and a live view is
+/// never more than a few milliseconds behind.
 fn spawn_telemetry_thread(
     rig: &str,
     mut tap: TelemetryTap,
@@ -264,12 +265,15 @@ fn spawn_telemetry_thread(
                     publisher.connect();
                 }
                 rounds += 1;
-                if tap.forward(&mut publisher) == 0 {
-                    if shutdown.load(Ordering::Relaxed) && tap.counters().drained() {
-                        return;
-                    }
-                    std::thread::sleep(Duration::from_micros(500));
+                if tap.forward(&mut publisher) == 0
+                    && shutdown.load(Ordering::Relaxed)
+                    && tap.counters().drained()
+                {
+                    return;
                 }
+                // One batch a round, not one record a wake-up: the core this runs on is
+                // the I/O peer's.
+                std::thread::sleep(Duration::from_millis(1));
             }
         })?;
     match ready_rx.recv() {
@@ -332,7 +336,8 @@ fn run_thread(
             (Ok(d), true) => match Recording::start(RecordingOptions {
                 rig: cfg.rig.clone(),
                 dir: d.clone(),
-                csv: cfg.recording.csv,
+                csv: cfg.recording.csv
+                    && prepared.experiment.cycles <= cfg.recording.csv_max_cycles,
                 progress_every: (cfg.recording.progress_s > 0.0)
                     .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
                 avoid_cpu: rt_state.cpu,

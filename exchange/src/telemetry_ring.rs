@@ -94,17 +94,25 @@ impl TelemetryFeed {
 impl TelemetryTap {
     /// Publishes every record waiting in the ring; returns how many it took. A record
     /// iceoryx2 cannot deliver is counted and dropped.
+    /// Records of a batch not yet full are sent too, so subscribers are never more than
+    /// one round behind.
     pub fn forward(&mut self, publisher: &mut TelemetryPublisher) -> usize {
         let mut n = 0;
+        let before = publisher.dropped();
         while let Ok(rec) = self.rx.pop() {
-            let before = publisher.dropped();
             publisher.publish(&rec);
-            if publisher.dropped() != before {
-                self.counters.publish_failed.fetch_add(1, Ordering::Relaxed);
-            }
             n += 1;
-            self.counters.forwarded.fetch_add(1, Ordering::Release);
         }
+        publisher.flush();
+        let failed = publisher.dropped() - before;
+        if failed > 0 {
+            self.counters
+                .publish_failed
+                .fetch_add(failed, Ordering::Relaxed);
+        }
+        self.counters
+            .forwarded
+            .fetch_add(n as u64, Ordering::Release);
         n
     }
 

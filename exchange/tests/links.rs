@@ -131,6 +131,9 @@ fn telemetry_losses_are_counted_from_sequence_gaps() {
     for seq in [0, 1, 2, 5, 6] {
         publisher.publish(&rec(seq));
     }
+    assert_eq!(publisher.pending(), 5, "gathered into one batch");
+    publisher.flush();
+    assert_eq!(publisher.pending(), 0);
     let mut seen = vec![];
     while let Some(r) = sub.try_recv().unwrap() {
         seen.push(r.header.seq);

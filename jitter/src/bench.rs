@@ -14,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use hil_rt::setup::RtThrottle;
+use hil_rt::setup::{RtThrottle, ThrottleOff};
 use hil_rt::Percentiles;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -176,39 +176,6 @@ impl Machine {
                 &self.nohz_full
             },
         )
-    }
-}
-
-const THROTTLE_RUNTIME: &str = "/proc/sys/kernel/sched_rt_runtime_us";
-
-/// RT throttling off while alive; the previous value is written back on drop.
-pub struct ThrottleOff {
-    previous: Option<String>,
-}
-
-impl ThrottleOff {
-    /// Writes -1 unless throttling is off already. Needs root.
-    pub fn engage() -> Result<Self> {
-        let now = std::fs::read_to_string(THROTTLE_RUNTIME)
-            .with_context(|| format!("reading {THROTTLE_RUNTIME}"))?;
-        if now.trim() == "-1" {
-            return Ok(Self { previous: None });
-        }
-        std::fs::write(THROTTLE_RUNTIME, "-1")
-            .with_context(|| format!("writing -1 to {THROTTLE_RUNTIME} (needs root)"))?;
-        Ok(Self {
-            previous: Some(now.trim().to_owned()),
-        })
-    }
-}
-
-impl Drop for ThrottleOff {
-    fn drop(&mut self) {
-        if let Some(p) = &self.previous {
-            if let Err(e) = std::fs::write(THROTTLE_RUNTIME, p) {
-                eprintln!("hil-jitter bench: could not restore {THROTTLE_RUNTIME} = {p}: {e}");
-            }
-        }
     }
 }
 

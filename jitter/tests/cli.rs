@@ -162,6 +162,7 @@ fn live_shows_a_publishers_timing() {
         // Skip one record in a thousand: the live view must count it lost.
         seq += if seq % 1000 == 500 { 2 } else { 1 };
         publisher.publish(&t);
+        publisher.flush();
         std::thread::sleep(Duration::from_millis(1));
     }
     let out = child.wait_with_output().unwrap();

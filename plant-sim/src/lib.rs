@@ -25,6 +25,7 @@ pub struct Simulator {
     applied: f64,
     sticky_status: u32,
     skipped_periods: u64,
+    pre_answered: Option<u64>,
 }
 
 /// Most periods one request catches up on (10 s at 100 kHz): beyond that the daemon has
@@ -47,6 +48,7 @@ impl Simulator {
             applied,
             sticky_status: STATUS_OUTPUTS_SAFE,
             skipped_periods: 0,
+            pre_answered: None,
         }
     }
 
@@ -73,7 +75,22 @@ impl Simulator {
         up
     }
 
+    fn sample(&mut self, seq: u64, now_ns: u64) -> Uplink {
+        let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
+        if let Some(p) = self.plant.as_mut() {
+            let y = p.measure();
+            // Channel 1: the true plant velocity, for controllers configured to use it
+            // instead of estimating it (simulation only).
+            match p.true_velocity() {
+                Some(v) => up.set_inputs(&[y, v]),
+                None => up.set_inputs(&[y]),
+            }
+        }
+        up
+    }
+
     fn begin(&mut self, frame: &Downlink, now_ns: u64) -> Uplink {
+        self.pre_answered = None;
         let ts = frame.period_ns as f64 * 1e-9;
         let mut spec = self.config.plant.clone();
         if frame.seed != 0 {
@@ -130,17 +147,12 @@ impl IoHandler for Simulator {
                     self.skipped_periods += behind;
                     self.next_actuation = seq;
                 }
-                let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
-                if let Some(p) = self.plant.as_mut() {
-                    let y = p.measure();
-                    // Channel 1: the true plant velocity, for controllers configured to
-                    // use it instead of estimating it (simulation only).
-                    match p.true_velocity() {
-                        Some(v) => up.set_inputs(&[y, v]),
-                        None => up.set_inputs(&[y]),
-                    }
+                if self.pre_answered == Some(seq) {
+                    // Answered when its actuation arrived (lockstep).
+                    self.pre_answered = None;
+                    return None;
                 }
-                Some(up)
+                Some(self.sample(seq, now_ns))
             }
             DOWNLINK_ACTUATE => {
                 let requested = frame.outputs().first().copied().unwrap_or(self.applied);
@@ -156,6 +168,15 @@ impl IoHandler for Simulator {
                 }
                 self.actuations += 1;
                 self.next_actuation = frame.header.seq + 1;
+                // Lockstep (no deadline): virtual time makes the next sample the plant's
+                // state right after this step, whenever it is asked for, so it is sent
+                // now and the request that follows is not answered twice. The daemon's
+                // request and this answer cross instead of queueing behind each other.
+                if frame.header.t_ref_ns == 0 && self.plant.is_some() {
+                    let next = self.next_actuation;
+                    self.pre_answered = Some(next);
+                    return Some(self.sample(next, now_ns));
+                }
                 None
             }
             DOWNLINK_SAFE => {
@@ -191,5 +212,69 @@ fn set_seed(spec: &mut PlantSpec, seed: u64) {
         if let Ok(with_seed) = toml::Value::Table(t).try_into::<PlantSpec>() {
             *spec = with_seed;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sim() -> Simulator {
+        Simulator::new(SimConfig::parse(DEFAULT_SIM_CONFIG, "test").unwrap())
+    }
+
+    fn begin(s: &mut Simulator) {
+        let mut b = Downlink::new(DOWNLINK_BEGIN, Header::new(1, 0, 0), &[0.0]);
+        b.period_ns = 100_000;
+        assert_eq!(s.handle(&b, 0).unwrap().kind, UPLINK_READY);
+    }
+
+    fn y_after(s: &mut Simulator, seq: u64, deadline: u64) -> f64 {
+        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(seq, 0, deadline), &[]);
+        s.handle(&req, 0).unwrap().inputs[0]
+    }
+
+    fn actuate(s: &mut Simulator, seq: u64, u: f64, deadline: u64) -> Option<Uplink> {
+        s.handle(
+            &Downlink::new(DOWNLINK_ACTUATE, Header::new(seq, 0, deadline), &[u]),
+            0,
+        )
+    }
+
+    #[test]
+    fn skipped_cycles_advance_the_plant_with_the_output_held() {
+        // Realtime (frames carry deadlines): cycles 1..4 skipped by the daemon.
+        let mut a = sim();
+        begin(&mut a);
+        y_after(&mut a, 0, 1);
+        assert!(actuate(&mut a, 0, 20.0, 1).is_none());
+        let y_skip = y_after(&mut a, 5, 1);
+        assert_eq!(a.skipped_periods(), 4);
+        // The same plant driven every cycle with 20 V held.
+        let mut b = sim();
+        begin(&mut b);
+        y_after(&mut b, 0, 1);
+        actuate(&mut b, 0, 20.0, 1);
+        for k in 1..5 {
+            y_after(&mut b, k, 1);
+            actuate(&mut b, k, 20.0, 1);
+        }
+        let y_every = y_after(&mut b, 5, 1);
+        assert_eq!(y_skip.to_bits(), y_every.to_bits());
+        assert!(y_skip > 0.0);
+    }
+
+    #[test]
+    fn lockstep_answers_the_next_sample_with_the_actuation_once() {
+        let mut s = sim();
+        begin(&mut s);
+        y_after(&mut s, 0, 0);
+        let next = actuate(&mut s, 0, 20.0, 0).expect("the next sample comes at once");
+        assert_eq!((next.kind, next.header.seq), (UPLINK_SAMPLE, 1));
+        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(1, 0, 0), &[]);
+        assert!(s.handle(&req, 0).is_none(), "not answered twice");
+        // A request the actuation did not answer is answered as usual.
+        let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(1, 0, 0), &[]);
+        assert!(s.handle(&req, 0).is_some());
     }
 }

@@ -565,6 +565,7 @@ mod tests {
             t.y = seq as f64;
             publisher.publish(&t);
         }
+        publisher.flush();
         let st = rec.finish(executed).unwrap();
         assert_eq!(st.records_expected, 995);
         assert_eq!(st.records_received, 985);

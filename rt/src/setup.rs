@@ -116,6 +116,46 @@ pub fn rt_throttle() -> Option<RtThrottle> {
     })
 }
 
+const THROTTLE_RUNTIME: &str = "/proc/sys/kernel/sched_rt_runtime_us";
+
+/// RT throttling off while alive (`kernel.sched_rt_runtime_us = -1`); the previous value
+/// is written back on drop. For measurements that spin through whole periods, and for
+/// lab PCs whose real-time core is isolated; never leave it off on a shared machine.
+pub struct ThrottleOff {
+    previous: Option<String>,
+}
+
+impl ThrottleOff {
+    /// Writes -1 unless throttling is off already. Needs root.
+    pub fn engage() -> std::io::Result<Self> {
+        let now = std::fs::read_to_string(THROTTLE_RUNTIME).map_err(|e| {
+            std::io::Error::new(e.kind(), format!("reading {THROTTLE_RUNTIME}: {e}"))
+        })?;
+        if now.trim() == "-1" {
+            return Ok(Self { previous: None });
+        }
+        std::fs::write(THROTTLE_RUNTIME, "-1").map_err(|e| {
+            std::io::Error::new(
+                e.kind(),
+                format!("writing -1 to {THROTTLE_RUNTIME} (needs root): {e}"),
+            )
+        })?;
+        Ok(Self {
+            previous: Some(now.trim().to_owned()),
+        })
+    }
+}
+
+impl Drop for ThrottleOff {
+    fn drop(&mut self) {
+        if let Some(p) = &self.previous {
+            if let Err(e) = std::fs::write(THROTTLE_RUNTIME, p) {
+                eprintln!("could not restore {THROTTLE_RUNTIME} = {p}: {e}");
+            }
+        }
+    }
+}
+
 /// An `RLIMIT_*` soft limit: `None` is unlimited.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Limit(pub Option<u64>);

@@ -52,7 +52,7 @@ impl ServiceNames {
 
     /// Daemon → anyone, [`crate::Telemetry`].
     pub fn telemetry(&self) -> String {
-        format!("piezo-hil/{}/telemetry", self.rig)
+        format!("piezo-hil/{}/telemetry-batches", self.rig)
     }
 
     /// Client ↔ daemon, [`crate::ControlRequest`] / [`crate::ControlAnswer`].

@@ -1,6 +1,8 @@
-//! One record per cycle from the daemon, for recorders and live views. The daemon
-//! publishes without waiting for anyone: a subscriber that falls behind loses records,
-//! and the gaps in [`Header::seq`] make every loss visible.
+//! One record per cycle from the daemon, for recorders and live views, sent in batches of
+//! [`TELEMETRY_BATCH`] so a 100 kHz loop costs its subscribers a thousand receives a
+//! second, not a hundred thousand. The daemon publishes without waiting for anyone: a
+//! subscriber that falls behind loses batches, and the gaps in [`Header::seq`] make every
+//! lost record visible.
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::Header;
@@ -68,5 +70,43 @@ impl Telemetry {
             flags: 0,
             reserved: 0,
         }
+    }
+}
+
+/// Records per [`TelemetryBatch`].
+pub const TELEMETRY_BATCH: usize = 128;
+
+/// Consecutive cycles' records, oldest first; only the first `len` are valid.
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("piezo_hil::TelemetryBatch.v1")]
+#[repr(C)]
+pub struct TelemetryBatch {
+    /// Valid records, 1..=[`TELEMETRY_BATCH`].
+    pub len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// The records.
+    pub records: [Telemetry; TELEMETRY_BATCH],
+}
+
+impl TelemetryBatch {
+    /// An empty batch.
+    pub const fn new() -> Self {
+        Self {
+            len: 0,
+            reserved: 0,
+            records: [Telemetry::new(Header::new(0, 0, 0)); TELEMETRY_BATCH],
+        }
+    }
+
+    /// The valid records (a corrupt `len` is cut to the array).
+    pub fn records(&self) -> &[Telemetry] {
+        &self.records[..(self.len as usize).min(TELEMETRY_BATCH)]
+    }
+}
+
+impl Default for TelemetryBatch {
+    fn default() -> Self {
+        Self::new()
     }
 }

@@ -53,6 +53,14 @@ fn telemetry_layout() {
 }
 
 #[test]
+fn telemetry_batch_layout() {
+    assert_eq!(TELEMETRY_BATCH, 128);
+    assert_eq!(offset_of!(TelemetryBatch, len), 0);
+    assert_eq!(offset_of!(TelemetryBatch, records), 8);
+    assert_eq!(size_of::<TelemetryBatch>(), 8 + 128 * 128);
+}
+
+#[test]
 fn control_layout() {
     assert_eq!(offset_of!(ControlRequest, command), 32);
     assert_eq!(offset_of!(ControlRequest, len), 36);

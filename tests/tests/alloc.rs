@@ -2,7 +2,7 @@
 //! process, with telemetry published every cycle. Alone in its binary so the counting
 //! allocator sees no other test.
 use hil_daemon::cycle::{run, EndReason, Monotonic, RunControl};
-use hil_exchange::{DaemonLink, Endpoint, TelemetryPublisher};
+use hil_exchange::{telemetry_ring, DaemonLink, Endpoint};
 use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 use hil_tests::*;
 
@@ -16,13 +16,18 @@ fn the_cycle_does_not_allocate() {
     let _sim = SimProcess::start(&rig, None);
     let ep = Endpoint::new(&rig, "test-daemon").unwrap();
     let mut link = DaemonLink::open_daemon(&ep).unwrap();
-    let mut telemetry = TelemetryPublisher::open(&ep).unwrap();
+    // The daemon's telemetry path as the cycle sees it: the ring (its publishing thread
+    // is covered by the realtime allocation test).
+    // Room for the longest run here, so no record is dropped.
+    let (mut telemetry, mut tap) = telemetry_ring(128 * 1024);
+    let mut forwarded = 0;
     let shutdown = std::sync::atomic::AtomicBool::new(false);
     let mut measure = |cycles: u64| {
         let exp = table_3_1_experiment(50.0, 100_000.0, cycles as f64 / 100_000.0, 1.0);
         assert_eq!(exp.cycles, cycles);
         let mut prep = exp.prepare().unwrap();
         let ctl = RunControl::default();
+        forwarded += tap.discard();
         count_in_this_thread(|| {
             run(
                 &mut link,
@@ -67,5 +72,6 @@ fn the_cycle_does_not_allocate() {
         n_long - n_short,
         long.allocs as i64 - short.allocs as i64
     );
-    assert_eq!(telemetry.dropped(), 0);
+    assert_eq!(telemetry.counters().dropped(), 0);
+    assert!(forwarded > 0);
 }

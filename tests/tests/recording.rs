@@ -64,8 +64,18 @@ impl Rig {
     fn daemon(&self, experiment: &str) -> Child {
         let exp = self.dir.join("exp.toml");
         std::fs::write(&exp, experiment).unwrap();
+        // These runs check the CSV too, whatever their length.
+        let cfg = self.dir.join("daemon.toml");
+        std::fs::write(
+            &cfg,
+            hil_daemon::config::DEFAULT_DAEMON_CONFIG
+                .replace("csv_max_cycles = 100000", "csv_max_cycles = 100000000"),
+        )
+        .unwrap();
         Command::new(hil_binary())
-            .args(["daemon", "--no-rt", "--rig", &self.name, "--output-dir"])
+            .args(["daemon", "--no-rt", "--rig", &self.name, "--config"])
+            .arg(&cfg)
+            .arg("--output-dir")
             .arg(self.dir.join("runs"))
             .arg("--once")
             .arg(&exp)
