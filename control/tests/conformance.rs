@@ -11,7 +11,7 @@ use hil_control::rng::Rng;
 use hil_control::sim::run_trace;
 use hil_control::spec::{ControllerSpec, PlantSpec};
 use hil_control::{Controller, CycleInput, Plant};
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator::new();

@@ -4,7 +4,7 @@
 
 use hil_control::spec::{ControllerSpec, PlantSpec, ReferenceSpec};
 use hil_control::{Controller, CycleInput, Plant};
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator::new();

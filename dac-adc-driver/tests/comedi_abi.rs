@@ -23,14 +23,14 @@ fn scratch(tag: &str) -> PathBuf {
 
 fn c_values() -> Option<HashMap<String, u64>> {
     if !Path::new(HEADER).exists() {
-        println!("skipped: {HEADER} is missing (install libcomedi-dev)");
+        hil_test_support::skip(format!("{HEADER} is missing (install libcomedi-dev)"));
         return None;
     }
     let Some(cc) = ["cc", "gcc"]
         .into_iter()
         .find(|c| Command::new(c).arg("--version").output().is_ok())
     else {
-        println!("skipped: no C compiler (cc or gcc) to read the headers with");
+        hil_test_support::skip("no C compiler (cc or gcc) to read the headers with");
         return None;
     };
     let names = [
@@ -246,7 +246,7 @@ fn lib() -> Option<&'static Comedilib> {
     match Comedilib::get() {
         Ok(l) => Some(l),
         Err(e) => {
-            println!("skipped: {e}");
+            hil_test_support::skip(e);
             None
         }
     }

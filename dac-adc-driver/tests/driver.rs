@@ -10,7 +10,7 @@ use hil_daq::config::{InputMap, OutputMap};
 use hil_daq::serial::{SerialBackend, SerialSettings};
 use hil_daq::*;
 use hil_exchange::IoHandler;
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 use shm_schema::*;
 
 #[global_allocator]

@@ -1,6 +1,6 @@
 //! The exchange between a daemon and an I/O process, both ends in this process.
 use hil_exchange::*;
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 use iceoryx2::prelude::*;
 use shm_schema::*;
 
@@ -31,7 +31,7 @@ fn frames_cross_in_order_and_the_hot_path_does_not_allocate() {
     }
 
     let n = 20_000u64;
-    let mut counted = hil_rt::alloc_counter::AllocCounts::default();
+    let mut counted = hil_test_support::alloc_counter::AllocCounts::default();
     for seq in 0..n {
         let (got, c) = count_in_this_thread(|| {
             daemon
@@ -74,7 +74,7 @@ fn frames_cross_in_order_and_the_hot_path_does_not_allocate() {
     if is_installed() {
         assert_eq!(counted.allocs, 0, "allocations in {n} exchanges");
     } else {
-        println!("skipped allocation check: counting allocator not active");
+        hil_test_support::skip("allocation check: the counting allocator is not active");
     }
 }
 

@@ -66,7 +66,7 @@ fn systemd_analyze() -> bool {
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
-        println!("skipped: systemd-analyze is not installed (Debian package systemd)");
+        hil_test_support::skip("systemd-analyze is not installed (Debian package systemd)");
     }
     ok
 }

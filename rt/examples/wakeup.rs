@@ -100,7 +100,7 @@ fn main() {
     });
     match &ct {
         Ok(r) => println!("cyclictest  {label:<6} {}", r.percentiles),
-        Err(e) => println!("cyclictest  skipped: {e}"),
+        Err(e) => hil_test_support::skip(format!("cyclictest: {e}")),
     }
     if let Some(dir) = out {
         let write = || -> std::io::Result<()> {

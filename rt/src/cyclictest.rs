@@ -223,8 +223,7 @@ mod tests {
             ..CyclictestConfig::default()
         };
         if !available(&cfg.binary) {
-            println!("skipped: cyclictest is not installed");
-            return;
+            return hil_test_support::skip("cyclictest is not installed (Debian package rt-tests)");
         }
         let r = match run(&cfg) {
             Ok(r) => r,
@@ -232,8 +231,9 @@ mod tests {
             Err(CyclictestError::Failed { stderr, .. })
                 if stderr.contains("capabilities") || stderr.contains("ermission") =>
             {
-                println!("skipped: cyclictest lacks privileges here: {stderr}");
-                return;
+                return hil_test_support::skip(format!(
+                    "cyclictest lacks privileges here: {stderr}"
+                ));
             }
             Err(e) => panic!("{e}"),
         };

@@ -4,7 +4,6 @@
 //! lock or do I/O; the setup-side pieces ([`setup`], writers/parsers, [`cyclictest`]) may.
 #![deny(missing_docs)]
 
-pub mod alloc_counter;
 pub mod clock;
 pub mod cyclictest;
 pub mod hist;

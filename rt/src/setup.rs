@@ -692,10 +692,8 @@ mod tests {
         };
         let missing = probe(&req);
         if !missing.is_empty() {
-            for m in &missing {
-                println!("skipped: {m}");
-            }
-            return;
+            let why: Vec<String> = missing.iter().map(ToString::to_string).collect();
+            return hil_test_support::skip(why.join("; "));
         }
         std::thread::spawn(move || {
             let a = apply_current_thread(&req).unwrap();
@@ -721,11 +719,10 @@ mod tests {
                 // SAFETY: plain integer arguments.
                 let rc = unsafe { libc::syscall(libc::SYS_setresuid, 65534, 65534, 65534) };
                 if rc != 0 {
-                    println!(
-                        "skipped: cannot drop privileges in a thread ({})",
+                    return hil_test_support::skip(format!(
+                        "cannot drop privileges in a thread ({})",
                         Errno::last()
-                    );
-                    return;
+                    ));
                 }
             }
             let missing = probe(&req);
@@ -733,8 +730,9 @@ mod tests {
                 .iter()
                 .find(|m| matches!(m, MissingPrivilege::RtPriority { .. }))
             else {
-                println!("skipped: RLIMIT_RTPRIO allows priority 80 even unprivileged");
-                return;
+                return hil_test_support::skip(
+                    "RLIMIT_RTPRIO allows priority 80 even unprivileged: no refusal to check",
+                );
             };
             assert!(
                 m.to_string()
@@ -758,7 +756,7 @@ mod tests {
     fn cpu_latency_request_when_permitted() {
         match hold_cpu_latency(0) {
             Ok(g) => assert_eq!(g.max_latency_us, 0),
-            Err(e) => println!("skipped: /dev/cpu_dma_latency not writable: {e}"),
+            Err(e) => hil_test_support::skip(format!("/dev/cpu_dma_latency not writable: {e}")),
         }
     }
 

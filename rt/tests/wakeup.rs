@@ -48,7 +48,7 @@ fn cyclictest_beside(label: &str, priority: Option<i32>, cpu: Option<usize>) {
     };
     match cyclictest::run(&cfg) {
         Ok(r) => println!("{label:<28} {}", r.percentiles),
-        Err(e) => println!("{label:<28} skipped: {e}"),
+        Err(e) => hil_test_support::skip(format!("{label}: {e}")),
     }
 }
 
@@ -74,10 +74,8 @@ fn wakeup_latency_1ms_sched_fifo_pinned() {
     };
     let missing = probe(&req);
     if !missing.is_empty() {
-        for m in missing {
-            println!("skipped: {m}");
-        }
-        return;
+        let why: Vec<String> = missing.iter().map(ToString::to_string).collect();
+        return hil_test_support::skip(why.join("; "));
     }
     let h = measure_on_thread(req, None);
     println!(

@@ -3,7 +3,7 @@
 //! allocator sees no other test.
 use hil_daemon::cycle::{run, EndReason, Monotonic, RunControl};
 use hil_exchange::{DaemonLink, Endpoint, TelemetryPublisher};
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 use hil_tests::*;
 
 #[global_allocator]

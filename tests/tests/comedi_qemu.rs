@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use hil_daq::comedi::{selftest, Aref, ComediBackend, ComediSettings, SelftestOptions};
 use hil_daq::{Backend, BackendError};
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]
 static ALLOC: CountingAllocator = CountingAllocator::new();
@@ -433,7 +433,7 @@ const QUANTISATION_TOL_UM: f64 = 10.0 * 20.0 / 65535.0 * 10.0;
 
 #[test]
 fn comedi_backend_selftest_in_qemu() {
-    let skip = |why: &str| println!("skipped: {why}");
+    use hil_test_support::skip;
     let Some(qemu) = which("qemu-system-x86_64") else {
         return skip("qemu-system-x86_64 is missing (install qemu-system-x86)");
     };
@@ -443,7 +443,7 @@ fn comedi_backend_selftest_in_qemu() {
         );
     };
     if std::fs::File::open(&vmlinuz).is_err() {
-        return skip(&format!(
+        return skip(format!(
             "{} is not readable (run as root)",
             vmlinuz.display()
         ));

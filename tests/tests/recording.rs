@@ -214,7 +214,7 @@ fn python_check(dir: &Path) {
                 String::from_utf8_lossy(&out.stderr)
             );
         }
-        Err(why) => println!("skipping the Python read-back: {why}"),
+        Err(why) => hil_test_support::skip(format!("the Python read-back: {why}")),
     }
 }
 

@@ -3,10 +3,10 @@
 //!
 //! ```ignore
 //! #[global_allocator]
-//! static ALLOC: hil_rt::alloc_counter::CountingAllocator =
-//!     hil_rt::alloc_counter::CountingAllocator::new();
+//! static ALLOC: hil_test_support::alloc_counter::CountingAllocator =
+//!     hil_test_support::alloc_counter::CountingAllocator::new();
 //!
-//! let (_, counts) = hil_rt::alloc_counter::count_in_this_thread(|| cycle());
+//! let (_, counts) = hil_test_support::alloc_counter::count_in_this_thread(|| cycle());
 //! assert!(counts.is_zero());
 //! ```
 //! Per-thread counting uses const-initialised thread-local `Cell`s: they need no lazy
