@@ -56,6 +56,9 @@ mod tests {
 
     #[test]
     fn lenient_skip_returns() {
-        skip_if(false, "no frobnicator (this line is expected in the output)");
+        skip_if(
+            false,
+            "no frobnicator (this line is expected in the output)",
+        );
     }
 }
