@@ -11,10 +11,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
 
-// --- issue 3: reproduce ---
-pub mod reproduce;
-mod reproduce_plots;
-// --- end issue 3 ---
 use clap::{Parser, Subcommand};
 use hil_daemon::experiment::{Experiment, DEFAULT_EXPERIMENT};
 use hil_daemon::summary::RunSummary;
@@ -72,7 +68,6 @@ enum Cmd {
     },
     /// Print the built-in default experiment.
     DefaultExperiment,
-    // --- issue 3: reproduce ---
     /// Run the papers' experiments in lockstep and write the comparison table (Markdown,
     /// CSV) and traces.
     Reproduce {
@@ -85,12 +80,14 @@ enum Cmd {
         /// Reduced frequency sets (a few seconds).
         #[arg(long)]
         quick: bool,
+        /// Instead, rerun what the README's result tables show, check every tolerance it
+        /// states, and rewrite those tables in this file (default README.md).
+        #[arg(long, value_name = "README", num_args = 0..=1,
+              default_missing_value = "README.md", conflicts_with_all = ["only", "quick"])]
+        readme: Option<PathBuf>,
     },
-    // --- end issue 3 ---
-    // --- issue 6: report ---
     /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
     Report(report::ReportArgs),
-    // --- end issue 6 ---
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -142,16 +139,26 @@ pub fn main() -> ! {
 
 fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
     match cmd {
-        // --- issue 3: reproduce ---
-        Cmd::Reproduce { out, only, quick } => {
-            let report = reproduce::reproduce(&out, only.as_deref(), quick)?;
-            print!("{}", reproduce::markdown(&report.rows));
+        Cmd::Reproduce {
+            readme: Some(path), ..
+        } => {
+            hil_reproduce::readme::rewrite(&path)?;
+            eprintln!(
+                "{}: result tables rewritten, every claim holds",
+                path.display()
+            );
+            Ok(0)
+        }
+        Cmd::Reproduce {
+            out, only, quick, ..
+        } => {
+            let report = hil_reproduce::run::reproduce(&out, only.as_deref(), quick)?;
+            print!("{}", hil_reproduce::run::markdown(&report.rows));
             for f in &report.files {
                 eprintln!("wrote {}", f.display());
             }
             Ok(0)
         }
-        // --- end issue 3 ---
         Cmd::Run { experiment, json } => {
             let text = read(&experiment)?;
             Experiment::parse(&text, &experiment.display().to_string())?;

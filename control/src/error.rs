@@ -60,7 +60,7 @@ pub(crate) fn non_negative(field: &str, value: f64) -> Result<f64, ParamError> {
 }
 
 /// Checks that `value` is finite and `> 0`.
-pub(crate) fn positive(field: &str, value: f64) -> Result<f64, ParamError> {
+pub fn positive(field: &str, value: f64) -> Result<f64, ParamError> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {

@@ -15,9 +15,10 @@
 //!   [`chen_add`], their almost-disturbance-decoupling controller (55)–(59).
 //! - [`smc`]: the sliding-mode controller of Edardar chapter 4, with a velocity observer.
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
-//! - [`hwang`]: Hwang, Jan & Chen's P-246.70 model, forward control and IVSC, Table I.
-//! - [`spec`]: serde specifications used by experiment files; [`reproduce`]: published
-//!   results (Edardar Table 3.1) as functions.
+//! - [`hwang`]: Hwang, Jan & Chen's P-246.70 model, forward control and IVSC.
+//! - [`spec`]: serde specifications used by experiment files.
+//!
+//! The published results these reproduce live in the `hil-reproduce` crate.
 #![deny(missing_docs)]
 
 pub mod bouc_wen;
@@ -32,7 +33,6 @@ pub mod pi_ff;
 pub mod pid;
 pub mod plant;
 pub mod reference;
-pub mod reproduce;
 pub mod rng;
 pub mod safety;
 pub mod sim;

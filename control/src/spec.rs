@@ -36,18 +36,14 @@ pub enum ControllerSpec {
     HInfinity(HInfinitySpec),
     /// The Åström–Wittenmark PID of Hwang, Jan & Chen (52), with the corrected `s0`.
     Pid(PidSpec),
-    // --- Hwang, Jan & Chen (module `hwang`) ---
     /// Hwang et al.'s forward control (13)–(15) on their identified model.
     HwangForward(HwangForwardSpec),
     /// Hwang et al.'s intelligent VSC: forward control plus the DVSC (41)–(51).
     Ivsc(IvscSpec),
-    // --- end Hwang ---
-    // --- Edardar chapter 4 SMC, Chen et al. ---
     /// Edardar chapter 4: sliding-mode control with the nominal inverse.
     Smc(SmcSpec),
     /// Chen et al. (55)–(59): almost-disturbance-decoupling controller, SI units.
     ChenAdd(ChenAddSpec),
-    // --- end SMC, Chen ---
 }
 
 fn pid_default() -> PidParams {
@@ -410,7 +406,7 @@ impl InverseSpec {
     }
 }
 
-// --- specs of the chapter 4 SMC and Chen's controller ---
+// Specs of the chapter 4 SMC and Chen's controller.
 
 fn smc_default() -> crate::smc::SmcParams {
     crate::smc::SmcParams::edardar_4_5()
@@ -559,7 +555,6 @@ impl ChenAddSpec {
         Ok(limited(crate::chen_add::ChenAdd::new(params, ts)?, limits))
     }
 }
-// --- end SMC, Chen ---
 
 impl ControllerSpec {
     /// Builds the controller for sample period `ts`, wrapped in output limits if any.
@@ -569,10 +564,8 @@ impl ControllerSpec {
 
     fn build_inner(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
         match self {
-            // --- Hwang ---
             Self::HwangForward(s) => s.build(ts),
             Self::Ivsc(s) => s.build(ts),
-            // --- end Hwang ---
             Self::PiFf(s) => {
                 let params = PiFfParams::new(s.kp, s.ki, s.g, s.integrator)?;
                 let inverse = match &s.inverse {
@@ -639,11 +632,9 @@ pub enum PlantSpec {
     LinearTf(LinearTfSpec),
     /// Chen et al.'s piezoelectric bimorph with Bouc–Wen hysteresis, input V, output m.
     Bimorph(BimorphSpec),
-    // --- Hwang ---
     /// Hwang et al.'s identified P-246.70 model, input and output µm, `T_c = 0.8 ms` only.
     #[serde(rename = "p246")]
     P246(P246Spec),
-    // --- end Hwang ---
 }
 
 fn chen() -> BimorphParams {

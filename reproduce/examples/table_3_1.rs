@@ -2,12 +2,12 @@
 //! threshold convention and integrator discretisation at the given sample rates, or the
 //! sampled loop's stability boundary.
 //!
-//! `cargo run -p hil-control --release --example table_3_1 -- [fs_hz ...]`
-//! `cargo run -p hil-control --release --example table_3_1 -- stability`
+//! `cargo run -p hil-reproduce --release --example table_3_1 -- [fs_hz ...]`
+//! `cargo run -p hil-reproduce --release --example table_3_1 -- stability`
 
 use hil_control::hysteresis::ThresholdConvention;
 use hil_control::pi_ff::Integrator;
-use hil_control::reproduce::{
+use hil_reproduce::table_3_1::{
     linearised_stability_boundary, nano_op65_slope_ratios, table_3_1_case, TABLE_3_1,
 };
 

@@ -2,12 +2,12 @@
 //! with every weight perturbed by `Δw_max = 0.15`, the desired output
 //! `u_d = 25(1 + sin ωt)` µm, against the printed numbers.
 
-use crate::hysteresis::bounds::{
+use hil_control::hysteresis::bounds::{
     slope_intercept_bound, weight_threshold_bound, InversionBound, SegmentUncertainty,
 };
-use crate::hysteresis::nano_op65::WEIGHT_PERTURBATION;
-use crate::hysteresis::{PiInverse, ThresholdConvention};
-use crate::plant::nano_op65_hysteresis;
+use hil_control::hysteresis::nano_op65::WEIGHT_PERTURBATION;
+use hil_control::hysteresis::{PiInverse, ThresholdConvention};
+use hil_control::plant::nano_op65_hysteresis;
 
 /// Largest `|u_d|` of the example, µm.
 pub const UD_MAX: f64 = 50.0;

@@ -3,7 +3,7 @@
 //! in lockstep) or as a directly computed row. The list is a plain `Vec<Section>` so more
 //! sections can be appended.
 
-use crate::hysteresis::ThresholdConvention;
+use hil_control::hysteresis::ThresholdConvention;
 
 /// One compared number.
 #[derive(Clone, Debug, PartialEq)]
@@ -149,7 +149,7 @@ fn nano_sim(convention: ThresholdConvention) -> String {
 }
 
 fn table_3_1(quick: bool) -> Vec<Case> {
-    super::TABLE_3_1
+    crate::table_3_1::TABLE_3_1
         .iter()
         .filter(|(f, _)| !quick || [10.0, 50.0, 200.0].contains(f))
         .map(|&(f, paper)| {
@@ -181,7 +181,7 @@ fn table_3_1(quick: bool) -> Vec<Case> {
 }
 
 fn table_5_1(quick: bool) -> Vec<Case> {
-    use super::table_5_1::{Column, AMPLITUDE, SETTLE, TABLE_5_1};
+    use crate::table_5_1::{Column, AMPLITUDE, SETTLE, TABLE_5_1};
     let mut out = Vec::new();
     for (i, row) in TABLE_5_1.iter().enumerate() {
         let f = row.0;
@@ -266,7 +266,7 @@ fn table_5_1(quick: bool) -> Vec<Case> {
 }
 
 fn chen(_quick: bool) -> Vec<Case> {
-    use super::chen::{AMPLITUDE, DURATION, FS};
+    use crate::chen::{AMPLITUDE, DURATION, FS};
     let case = |f: f64, cosine: bool| {
         let (shape, phase) = if cosine {
             ("cosine", std::f64::consts::FRAC_PI_2)
@@ -328,7 +328,7 @@ fn chen(_quick: bool) -> Vec<Case> {
 }
 
 fn bounds() -> Vec<Row> {
-    use super::bounds::{example, UD_MAX};
+    use crate::bounds::{example, UD_MAX};
     let fw = example(ThresholdConvention::FullWidth);
     let hw = example(ThresholdConvention::HalfWidth);
     let row = |q: &str, paper: f64, ours: f64, note: &str| Row {
@@ -395,7 +395,7 @@ fn hwang_table_1() -> Vec<Row> {
         ours,
         note,
     };
-    match crate::hwang::table_1() {
+    match crate::hwang::table::table_1() {
         Ok(rows) => rows
             .into_iter()
             .map(|r| {
@@ -426,11 +426,11 @@ mod tests {
             if let SectionKind::Experiments(f) = s.kind {
                 for c in f(false) {
                     let e: toml::Value = toml::from_str(&c.experiment).expect(&c.experiment);
-                    let ctrl: crate::spec::ControllerSpec =
+                    let ctrl: hil_control::spec::ControllerSpec =
                         e["controller"].clone().try_into().expect(&c.experiment);
                     ctrl.build(1e-5).expect(&c.experiment);
                     let sim: toml::Value = toml::from_str(&c.simulator).unwrap();
-                    let p: crate::spec::PlantSpec = sim["plant"].clone().try_into().unwrap();
+                    let p: hil_control::spec::PlantSpec = sim["plant"].clone().try_into().unwrap();
                     p.build(1e-5).unwrap();
                 }
             }

@@ -3,13 +3,13 @@
 //! steady-state error of about 0.8 % for the cosine, a peak `|u|` below 90 V, and settling
 //! into 1 % of the amplitude within 3 ms for both.
 
-use crate::bouc_wen::{Bimorph, BimorphParams};
-use crate::chen_add::{ChenAdd, ChenAddParams, ChenDiscretisation};
-use crate::error::ParamError;
-use crate::metrics::{last_periods_start, MetricsAccumulator, SettlingTracker};
-use crate::plant::Sensor;
-use crate::reference::Reference;
-use crate::sim::{run, Sample};
+use hil_control::bouc_wen::{Bimorph, BimorphParams};
+use hil_control::chen_add::{ChenAdd, ChenAddParams, ChenDiscretisation};
+use hil_control::error::ParamError;
+use hil_control::metrics::{last_periods_start, MetricsAccumulator, SettlingTracker};
+use hil_control::plant::Sensor;
+use hil_control::reference::Reference;
+use hil_control::sim::{run, Sample};
 
 /// Reference amplitude, m.
 pub const AMPLITUDE: f64 = 1e-6;
@@ -37,7 +37,7 @@ pub fn chen_case(
     substeps: u32,
     mut on_sample: impl FnMut(&Sample),
 ) -> Result<ChenResult, ParamError> {
-    let ts = 1.0 / crate::error::positive("fs", fs)?;
+    let ts = 1.0 / hil_control::error::positive("fs", fs)?;
     let mut plant = Bimorph::new(BimorphParams::CHEN, ts, substeps, Sensor::ideal())?;
     let mut controller = ChenAdd::new(
         ChenAddParams::new(1.0 / 3000.0, 1.0 / 3000.0, discretisation)?,

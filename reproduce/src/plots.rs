@@ -2,14 +2,13 @@
 //! tracking error over the run, each as PNG and SVG.
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
-use hil_control::reproduce::cases::Case;
-use hil_plot::{Axis, Chart, Series};
+use hil_plot::{Axis, Chart, PlotError, Series};
 
-use crate::reproduce::Trace;
+use crate::cases::Case;
+use crate::trace::Trace;
 
 /// Writes `<stem>-tracking.{png,svg}` and `<stem>-error.{png,svg}` into `dir`.
-pub fn plot(dir: &Path, case: &Case, trace: &Trace) -> Result<Vec<PathBuf>> {
+pub fn plot(dir: &Path, case: &Case, trace: &Trace) -> Result<Vec<PathBuf>, PlotError> {
     // Chen's plant is in metres; micrometres read better on an axis.
     let (scale, unit) = if case.unit == "m" {
         (1e6, "µm")

@@ -1,7 +1,7 @@
 //! `hil reproduce`: runs the papers' experiments and writes the comparison.
 //!
 //! Each closed-loop case is an ordinary experiment file and simulator configuration
-//! (from [`hil_control::reproduce::cases`]) run by the daemon's own cycle
+//! (from [`crate::cases`]) run by the daemon's own cycle
 //! ([`hil_daemon::cycle::run`], lockstep) against the simulator's own I/O handler through
 //! the in-process [`Loopback`] port: the code path of `hil run` minus the iceoryx2
 //! transport. Computed sections (bounds) call the library directly.
@@ -13,16 +13,16 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use anyhow::{bail, Context, Result};
-use hil_control::reproduce::cases::{sections, Case, Metric, Row, SectionKind};
-use hil_daemon::cycle::{run, EndReason, Monotonic, Observer, RunControl, RunOutcome};
+use hil_daemon::cycle::{run, EndReason, Monotonic, RunControl, RunOutcome};
 use hil_daemon::experiment::Experiment;
 use hil_exchange::Loopback;
 use hil_plant_sim::{SimConfig, Simulator};
-use shm_schema::Telemetry;
 
-/// Points kept per plotted trace.
-const TRACE_POINTS: usize = 4000;
+use crate::cases::{sections, Case, Metric, Row, SectionKind};
+use crate::trace::Trace;
+use crate::ReproduceError;
+
+type Result<T> = std::result::Result<T, ReproduceError>;
 
 /// What a reproduction wrote.
 #[derive(Debug)]
@@ -33,57 +33,21 @@ pub struct Report {
     pub files: Vec<PathBuf>,
 }
 
-/// A decimated trace, preallocated so the cycle never reallocates.
-pub struct Trace {
-    every: u64,
-    /// Time, s.
-    pub t: Vec<f64>,
-    /// Reference.
-    pub r: Vec<f64>,
-    /// Measured output.
-    pub y: Vec<f64>,
-    /// Error `r − y`.
-    pub e: Vec<f64>,
-    /// Command.
-    pub u: Vec<f64>,
-}
-
-impl Trace {
-    fn new(cycles: u64) -> Self {
-        let every = (cycles / TRACE_POINTS as u64).max(1);
-        let cap = (cycles / every + 1) as usize;
-        Self {
-            every,
-            t: Vec::with_capacity(cap),
-            r: Vec::with_capacity(cap),
-            y: Vec::with_capacity(cap),
-            e: Vec::with_capacity(cap),
-            u: Vec::with_capacity(cap),
-        }
-    }
-}
-
-impl Observer for Trace {
-    #[inline]
-    fn record(&mut self, rec: &Telemetry) {
-        if rec.header.seq.is_multiple_of(self.every) && self.t.len() < self.t.capacity() {
-            self.t.push(rec.t);
-            self.r.push(rec.r);
-            self.y.push(rec.y);
-            self.e.push(rec.e);
-            self.u.push(rec.u);
-        }
-    }
-}
-
 /// Runs one case through the daemon's cycle against an in-process simulator.
 pub fn run_case(case: &Case) -> Result<(RunOutcome, Trace)> {
-    let exp = Experiment::parse(&case.experiment, &case.name)
-        .with_context(|| format!("{}: experiment", case.name))?;
-    let sim = SimConfig::parse(&case.simulator, &case.name)
-        .with_context(|| format!("{}: simulator", case.name))?;
+    let experiment = |source| ReproduceError::Experiment {
+        case: case.name.clone(),
+        source,
+    };
+    let exp = Experiment::parse(&case.experiment, &case.name).map_err(experiment)?;
+    let sim = SimConfig::parse(&case.simulator, &case.name).map_err(|source| {
+        ReproduceError::Simulator {
+            case: case.name.clone(),
+            source,
+        }
+    })?;
     let mut port = Loopback::new(Simulator::new(sim), hil_rt::monotonic_ns);
-    let mut prep = exp.prepare()?;
+    let mut prep = exp.prepare().map_err(experiment)?;
     let mut trace = Trace::new(if case.plot { exp.cycles } else { 0 });
     let ctl = RunControl::default();
     let shutdown = AtomicBool::new(false);
@@ -91,7 +55,10 @@ pub fn run_case(case: &Case) -> Result<(RunOutcome, Trace)> {
         &mut port, &mut prep, &mut trace, &ctl, &shutdown, &Monotonic,
     );
     if out.end != EndReason::Completed {
-        bail!("{}: run ended with {:?}", case.name, out.end);
+        return Err(ReproduceError::RunEnded {
+            case: case.name.clone(),
+            end: out.end.clone(),
+        });
     }
     Ok((out, trace))
 }
@@ -108,20 +75,42 @@ fn value(metric: Metric, out: &RunOutcome) -> f64 {
 /// Runs the sections (all, or the one named `only`), `quick` for the reduced sets, and
 /// writes the files into `out`.
 pub fn reproduce(out: &Path, only: Option<&str>, quick: bool) -> Result<Report> {
-    let all = sections();
-    if let Some(name) = only {
-        if !all.iter().any(|s| s.name == name) {
-            let names: Vec<_> = all.iter().map(|s| s.name).collect();
-            bail!(
-                "--only {name}: no such section (have: {})",
-                names.join(", ")
-            );
-        }
-    }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let mut rows = Vec::new();
+    let names: Vec<&str> = match only {
+        Some(name) => vec![name],
+        None => sections().iter().map(|s| s.name).collect(),
+    };
+    create_dir(out)?;
     let mut files = Vec::new();
-    for section in all.iter().filter(|s| only.is_none_or(|n| n == s.name)) {
+    let rows = run_sections(&names, quick, |case, trace| {
+        files.extend(write_trace(out, case, trace)?);
+        Ok(())
+    })?;
+    let md = out.join("reproduce.md");
+    write(&md, markdown(&rows))?;
+    let csv = out.join("reproduce.csv");
+    write(&csv, csv_text(&rows))?;
+    files.insert(0, csv);
+    files.insert(0, md);
+    Ok(Report { rows, files })
+}
+
+/// Every row of the sections named in `names`, in report order; `plotted` sees the trace
+/// of each case marked for plotting. Progress goes to stderr.
+pub fn run_sections(
+    names: &[&str],
+    quick: bool,
+    mut plotted: impl FnMut(&Case, &Trace) -> Result<()>,
+) -> Result<Vec<Row>> {
+    let all = sections();
+    if let Some(name) = names.iter().find(|n| !all.iter().any(|s| s.name == **n)) {
+        let have: Vec<_> = all.iter().map(|s| s.name).collect();
+        return Err(ReproduceError::NoSuchSection {
+            name: (*name).to_owned(),
+            have: have.join(", "),
+        });
+    }
+    let mut rows = Vec::new();
+    for section in all.iter().filter(|s| names.contains(&s.name)) {
         eprintln!("== {}", section.title);
         match section.kind {
             SectionKind::Computed(f) => rows.extend(f()),
@@ -145,24 +134,18 @@ pub fn reproduce(out: &Path, only: Option<&str>, quick: bool) -> Result<Report> 
                         started.elapsed().as_secs_f64()
                     );
                     if case.plot {
-                        files.extend(write_trace(out, &case, &trace)?);
+                        plotted(&case, &trace)?;
                     }
                 }
             }
         }
     }
-    let md = out.join("reproduce.md");
-    std::fs::write(&md, markdown(&rows))?;
-    let csv = out.join("reproduce.csv");
-    std::fs::write(&csv, csv_text(&rows))?;
-    files.insert(0, csv);
-    files.insert(0, md);
-    Ok(Report { rows, files })
+    Ok(rows)
 }
 
 fn write_trace(out: &Path, case: &Case, trace: &Trace) -> Result<Vec<PathBuf>> {
     let dir = out.join("traces");
-    std::fs::create_dir_all(&dir)?;
+    create_dir(&dir)?;
     let path = dir.join(format!("{}.csv", case.stem));
     let mut text = format!(
         "t_s,r_{u},y_{u},e_{u},u\n",
@@ -175,10 +158,24 @@ fn write_trace(out: &Path, case: &Case, trace: &Trace) -> Result<Vec<PathBuf>> {
             trace.t[i], trace.r[i], trace.y[i], trace.e[i], trace.u[i]
         );
     }
-    std::fs::write(&path, text)?;
+    write(&path, text)?;
     let mut files = vec![path];
-    files.extend(crate::reproduce_plots::plot(&dir, case, trace)?);
+    files.extend(crate::plots::plot(&dir, case, trace)?);
     Ok(files)
+}
+
+fn create_dir(path: &Path) -> Result<()> {
+    std::fs::create_dir_all(path).map_err(|source| ReproduceError::Io {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+fn write(path: &Path, text: impl AsRef<[u8]>) -> Result<()> {
+    std::fs::write(path, text).map_err(|source| ReproduceError::Io {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 fn num(x: f64) -> String {

@@ -1,24 +1,13 @@
-//! Reproductions of published results, shared by the tests and the `reproduce` command.
-//!
-//! - this module: Edardar Table 3.1 (PI + feedforward + inverse);
-//! - [`table_5_1`]: Edardar Table 5.1 (PI, SMC, H∞ at 50 µm);
-//! - [`chen`]: Chen et al.'s 30 Hz cosine and 34 Hz sine on the Bouc–Wen bimorph;
-//! - [`bounds`]: the chapter 2 inversion-error bounds against the printed ones;
-//! - [`cases`]: every case as rows of (experiment, quantity, paper, ours), for the
-//!   `hil reproduce` command.
+//! Edardar Table 3.1 (PI + feedforward + inverse, 25 µm sine, "Simulation" column) as a
+//! function, and the sampled loop's stability boundary that limits its sample rate.
 
-pub mod bounds;
-pub mod cases;
-pub mod chen;
-pub mod table_5_1;
-
-use crate::error::ParamError;
-use crate::hysteresis::{nano_op65::WEIGHT_PERTURBATION, PiInverse, ThresholdConvention};
-use crate::metrics::{last_periods_start, Metrics, MetricsAccumulator};
-use crate::pi_ff::{Integrator, PiFf, PiFfParams};
-use crate::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
-use crate::reference::Reference;
-use crate::sim::run;
+use hil_control::error::ParamError;
+use hil_control::hysteresis::{nano_op65::WEIGHT_PERTURBATION, PiInverse, ThresholdConvention};
+use hil_control::metrics::{last_periods_start, Metrics, MetricsAccumulator};
+use hil_control::pi_ff::{Integrator, PiFf, PiFfParams};
+use hil_control::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
+use hil_control::reference::Reference;
+use hil_control::sim::run;
 
 /// Edardar Table 3.1, "Simulation" column: (reference frequency Hz, max |e| µm) for a
 /// 25 µm sine, `k_i = 50`, `k_p = 3`, `g = 1`, plant weights +0.15 against the nominal inverse.
@@ -45,8 +34,8 @@ pub fn table_3_1_case(
     convention: ThresholdConvention,
     integrator: Integrator,
 ) -> Result<Metrics, ParamError> {
-    let ts = crate::error::positive("fs", fs).map(|fs| 1.0 / fs)?;
-    crate::error::positive("frequency", frequency)?;
+    let ts = hil_control::error::positive("fs", fs).map(|fs| 1.0 / fs)?;
+    hil_control::error::positive("frequency", frequency)?;
     let mut plant = nano_op65(
         &NanoOp65Options {
             weight_perturbation: WEIGHT_PERTURBATION,
@@ -77,7 +66,7 @@ pub fn table_3_1_case(
 pub fn linearised_spectral_radius(fs: f64, kp: f64, ki: f64, slope_ratio: f64) -> f64 {
     use nalgebra::DMatrix;
     let ts = 1.0 / fs;
-    let (ad, bd, c, _) = crate::plant::nano_op65_dynamics()
+    let (ad, bd, c, _) = hil_control::plant::nano_op65_dynamics()
         .zoh(ts)
         .expect("positive sample period")
         .matrices();
@@ -113,7 +102,7 @@ pub fn linearised_stability_boundary(kp: f64, ki: f64, slope_ratio: f64) -> f64 
 /// Plant-to-model slope ratios of the Nano-OP65 segments under the +0.15 perturbation,
 /// `Σ_{j<=i} (w_j + 0.15) / Σ_{j<=i} w_j`: the loop gain on each segment is `k_p` times this.
 pub fn nano_op65_slope_ratios() -> [f64; 5] {
-    let w = crate::hysteresis::nano_op65::WEIGHTS;
+    let w = hil_control::hysteresis::nano_op65::WEIGHTS;
     let mut out = [0.0; 5];
     let mut m = 0.0;
     for i in 0..5 {

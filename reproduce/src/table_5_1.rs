@@ -15,16 +15,16 @@
 //! the velocity (the true plant velocity: section 5.6 is a simulation), zero offset and the
 //! sample rate (the paper simulated in continuous time; 200 kHz here, as for Table 3.1).
 
-use crate::error::ParamError;
-use crate::h_infinity;
-use crate::hysteresis::{nano_op65::WEIGHT_PERTURBATION, PiInverse, ThresholdConvention};
-use crate::metrics::{last_periods_start, Metrics, MetricsAccumulator};
-use crate::pi_ff::{Integrator, PiFf, PiFfParams};
-use crate::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
-use crate::reference::Reference;
-use crate::sim::{run, Sample};
-use crate::smc::{Smc, SmcParams, VelocitySource};
-use crate::Controller;
+use hil_control::error::ParamError;
+use hil_control::h_infinity;
+use hil_control::hysteresis::{nano_op65::WEIGHT_PERTURBATION, PiInverse, ThresholdConvention};
+use hil_control::metrics::{last_periods_start, Metrics, MetricsAccumulator};
+use hil_control::pi_ff::{Integrator, PiFf, PiFfParams};
+use hil_control::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
+use hil_control::reference::Reference;
+use hil_control::sim::{run, Sample};
+use hil_control::smc::{Smc, SmcParams, VelocitySource};
+use hil_control::Controller;
 
 /// Rows: (frequency Hz, PI, SMC, H∞ max |e| µm) as printed.
 pub const TABLE_5_1: [(f64, f64, f64, f64); 10] = [
@@ -101,8 +101,8 @@ impl Column {
                 let p = SmcParams::edardar_4_5();
                 let (s0, s1, mu) = p.surface();
                 let p = SmcParams::new(
-                    crate::plant::NANO_OP65_A0,
-                    crate::plant::NANO_OP65_A1,
+                    hil_control::plant::NANO_OP65_A0,
+                    hil_control::plant::NANO_OP65_A1,
                     s0,
                     s1,
                     mu,
@@ -111,7 +111,7 @@ impl Column {
                     0.0,
                     true,
                     VelocitySource::Plant,
-                    5.0 * crate::plant::NANO_OP65_A0.sqrt(),
+                    5.0 * hil_control::plant::NANO_OP65_A0.sqrt(),
                 )?;
                 Box::new(Smc::new(p, ts, Some(inv))?)
             }
@@ -144,7 +144,7 @@ pub fn case_with(
     offset: f64,
     mut on_sample: impl FnMut(&Sample),
 ) -> Result<Metrics, ParamError> {
-    let ts = 1.0 / crate::error::positive("fs", fs)?;
+    let ts = 1.0 / hil_control::error::positive("fs", fs)?;
     let mut plant = nano_op65(
         &NanoOp65Options {
             weight_perturbation: WEIGHT_PERTURBATION,

@@ -1,5 +1,5 @@
 //! A reduced `hil reproduce`: the files appear and Table 3.1 is within 10 %.
-use hil_cli::reproduce::reproduce;
+use hil_reproduce::run::reproduce;
 
 #[test]
 fn reduced_reproduce_writes_the_table_and_matches_table_3_1() {
@@ -39,8 +39,8 @@ fn reduced_reproduce_writes_the_table_and_matches_table_3_1() {
 /// settling band is reported.
 #[test]
 fn velocity_channel_and_settling_band_through_the_daemon_cycle() {
-    use hil_cli::reproduce::run_case;
-    use hil_control::reproduce::cases::Case;
+    use hil_reproduce::cases::Case;
+    use hil_reproduce::run::run_case;
     let case = |velocity: &str| Case {
         name: format!("smc-{velocity}"),
         stem: String::new(),

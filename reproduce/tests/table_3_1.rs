@@ -2,7 +2,7 @@
 
 use hil_control::hysteresis::ThresholdConvention;
 use hil_control::pi_ff::Integrator;
-use hil_control::reproduce::{
+use hil_reproduce::table_3_1::{
     linearised_spectral_radius, linearised_stability_boundary, nano_op65_slope_ratios,
     table_3_1_case, TABLE_3_1,
 };

@@ -21,6 +21,9 @@ use crate::error::ParamError;
 /// stays finite (for the Appendix B falling branch it bounds `|u|` near 63 µm).
 pub const DOMAIN_MARGIN: f64 = 1e-6;
 
+/// Default `n_ρ` of the forward control: not printed ("a large integer"); ours.
+pub const N_RHO: u32 = 20;
+
 /// `r(t + h)` from the value and the analytic derivatives at `t`.
 #[inline]
 pub fn preview(r: f64, r_dot: f64, r_ddot: f64, h: f64) -> f64 {
@@ -154,7 +157,7 @@ impl HwangForward {
         Ok(Self {
             model,
             params,
-            ts: super::ivsc::model_period(ts)?,
+            ts: super::model::model_period(ts)?,
             linear: LinearInverse::default(),
             inverse: BranchInverse::default(),
         })

@@ -6,22 +6,9 @@
 
 use super::dvsc::{Dvsc, DvscParams, DvscStep};
 use super::forward::{preview, BranchInverse, ForwardParams, LinearInverse};
-use super::model::{ModelParams, TC};
+use super::model::{model_period, ModelParams};
 use crate::error::ParamError;
 use crate::{Controller, CycleInput};
-
-/// Rejects any period but the model's `T_c`: the identified model and every
-/// coefficient derived from it are discrete at 0.8 ms.
-pub(crate) fn model_period(ts: f64) -> Result<f64, ParamError> {
-    if ts.is_finite() && ((ts - TC) / TC).abs() <= 1e-9 {
-        Ok(ts)
-    } else {
-        Err(ParamError::new(
-            "ts",
-            format!("Hwang et al.'s model is identified at T_c = {TC} s only, got {ts}"),
-        ))
-    }
-}
 
 /// The combined controller, name `ivsc`.
 #[derive(Clone, Debug)]
@@ -113,6 +100,7 @@ impl Controller for Ivsc {
 mod tests {
     use super::*;
     use crate::hwang::forward::HwangForward;
+    use crate::hwang::model::TC;
     use crate::hwang::plant::{p246, P246Options};
     use crate::Plant;
 

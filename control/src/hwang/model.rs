@@ -19,6 +19,19 @@ pub const C_P: [f64; 3] = [-0.015012, 0.775711, 1.491532];
 pub const C_N: [f64; 3] = [-0.110386, -0.258880, -0.482705];
 /// The control cycle time of section V, s.
 pub const TC: f64 = 0.0008;
+
+/// Rejects any period but the model's `T_c`: the identified model and every
+/// coefficient derived from it are discrete at 0.8 ms.
+pub(crate) fn model_period(ts: f64) -> Result<f64, ParamError> {
+    if ts.is_finite() && ((ts - TC) / TC).abs() <= 1e-9 {
+        Ok(ts)
+    } else {
+        Err(ParamError::new(
+            "ts",
+            format!("Hwang et al.'s model is identified at T_c = {TC} s only, got {ts}"),
+        ))
+    }
+}
 /// ADC resolution of section II (14-bit PCL-814): 0.007 µm per code.
 pub const ADC_LSB: f64 = 0.007;
 /// ADC resolution, bits.
@@ -238,7 +251,7 @@ mod tests {
 
     #[test]
     fn the_falling_branch_cannot_leave_about_nine_micrometres() {
-        // 1/|c̄1n| = 9.059: the limit the issue attributes to c̄1n.
+        // 1/|c̄1n| = 9.059: the bound that keeps the 36 µm runs of Table I from tracking.
         let n = Neuron::new(C_N).unwrap();
         let (lo, hi) = n.range();
         assert!((hi - 1.0 / 0.110386).abs() < 1e-12);

@@ -18,7 +18,7 @@ fn one() -> f64 {
     1.0
 }
 fn n_rho() -> u32 {
-    super::table::N_RHO
+    super::forward::N_RHO
 }
 fn surface() -> Vec<f64> {
     DvscParams::section_v().surface().to_vec()

@@ -1,8 +1,8 @@
 //! Linear checks of the printed model: the frequency response of its linear part and the
 //! stability of PID (52) around it, used to explain Table I's rerun.
 
-use super::model::{ModelParams, TC};
-use crate::pid::{PidCoefficients, PidParams};
+use hil_control::hwang::model::{ModelParams, TC};
+use hil_control::pid::{PidCoefficients, PidParams};
 
 /// `q⁻¹ B(q⁻¹)/A(q⁻¹)` at `frequency` Hz: (gain, phase in degrees).
 pub fn linear_response(m: &ModelParams, frequency: f64) -> (f64, f64) {
@@ -72,7 +72,7 @@ pub fn pid_critical_slope(m: &ModelParams) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hwang::model::{Branch, Neuron, C_P};
+    use hil_control::hwang::model::{Branch, Neuron, C_P};
 
     #[test]
     fn linear_part_has_unit_delay_and_dc_gain_0_94() {
@@ -102,7 +102,10 @@ mod tests {
         let m = ModelParams::appendix_b();
         let p = PidParams::hwang_52e();
         // Slopes of N̄p and N̄n at u = 0.
-        for c in [crate::hwang::model::C_P, crate::hwang::model::C_N] {
+        for c in [
+            hil_control::hwang::model::C_P,
+            hil_control::hwang::model::C_N,
+        ] {
             let n = Neuron::new(c).unwrap();
             let slope = (n.apply(1e-4) - n.apply(-1e-4)) / 2e-4;
             assert!((slope - 1.0).abs() < 0.03, "{slope}");

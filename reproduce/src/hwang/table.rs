@@ -1,17 +1,17 @@
 //! Table I of Hwang et al.: maximum tracking error (µm) for `r = 36 sin(2π f t)` µm,
 //! rerun on the identified model (which stands in for the stage here).
 
-use super::dvsc::DvscParams;
-use super::forward::{ForwardParams, HwangForward};
-use super::ivsc::Ivsc;
-use super::model::{ModelParams, TC};
-use super::plant::{p246, P246Options};
-use crate::error::ParamError;
-use crate::metrics::MetricsAccumulator;
-use crate::pid::{Pid, PidParams};
-use crate::reference::Reference;
-use crate::sim::Sample;
-use crate::{Controller, CycleInput, Plant};
+use hil_control::error::ParamError;
+use hil_control::hwang::dvsc::DvscParams;
+use hil_control::hwang::forward::{ForwardParams, HwangForward, N_RHO};
+use hil_control::hwang::ivsc::Ivsc;
+use hil_control::hwang::model::{ModelParams, TC};
+use hil_control::hwang::plant::{p246, P246Options};
+use hil_control::metrics::MetricsAccumulator;
+use hil_control::pid::{Pid, PidParams};
+use hil_control::reference::Reference;
+use hil_control::sim::Sample;
+use hil_control::{Controller, CycleInput, Plant};
 
 /// The frequencies of Table I, Hz.
 pub const FREQUENCIES: [f64; 7] = [5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0];
@@ -29,9 +29,6 @@ pub const PROPOSED_1: [f64; 7] = [1.87, 1.37, 0.79, 0.97, 1.08, 1.47, 1.69];
 pub const FORWARD_2: [f64; 7] = [3.92, 2.82, 1.82, 1.67, 1.52, 1.74, 2.73];
 /// Row "Proposed Control ²".
 pub const PROPOSED_2: [f64; 7] = [1.95, 1.46, 1.05, 0.98, 0.73, 1.02, 1.51];
-
-/// Default `n_ρ` of the forward control: not printed ("a large integer"); ours.
-pub const N_RHO: u32 = 20;
 
 /// A run is called diverged once `|y|` exceeds this, µm (ten times the stage's 120 µm).
 pub const DIVERGED: f64 = 1200.0;
@@ -257,11 +254,11 @@ pub fn table_1() -> Result<Vec<TableIRow>, ParamError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::hwang::model::Branch;
+    use hil_control::hwang::model::Branch;
 
     #[test]
     fn open_loop_falling_half_is_held_near_nine_micrometres() {
-        // Verifies the claim: on the falling half-period the printed model's
+        // Why Table I misses at 36 µm: on the falling half-period the printed model's
         // output stays inside (−9.54, 9.06) µm, the range of N̄n times the linear gain,
         // so a 36 µm sine leaves errors near 30 µm (Table I prints 4.9–6.1).
         let mut p = p246(&P246Options::default(), TC).unwrap();
