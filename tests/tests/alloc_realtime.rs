@@ -9,7 +9,7 @@ use hil_daemon::cycle::{run, EndReason, Monotonic, RunControl};
 use hil_daemon::experiment::Experiment;
 use hil_exchange::{telemetry_ring, DaemonLink, Endpoint, TelemetryPublisher, TelemetrySubscriber};
 use hil_recorder::{Recording, RecordingOptions};
-use hil_rt::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
+use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 use hil_tests::*;
 
 #[global_allocator]

@@ -10,15 +10,6 @@ use std::time::Duration;
 
 use hil_tests::*;
 
-/// Not run here, loudly; a failure where every part must run (CI).
-fn hil_test_skip(why: &str) {
-    assert!(
-        std::env::var_os("HIL_REQUIRE_ALL").is_none_or(|v| v != "1"),
-        "HIL_REQUIRE_ALL=1 and this test cannot run: {why}"
-    );
-    println!("SKIPPED: {why}");
-}
-
 fn experiment(mode: &str, freq: f64) -> String {
     let duration = 1.2f64.max(3.0 / freq) + 2.0 / freq;
     format!(
@@ -79,11 +70,11 @@ fn daemon_once(rig: &str, dir: &std::path::Path, text: &str) -> serde_json::Valu
 #[test]
 fn table_3_1_in_realtime_at_50_khz_tracks_within_5_percent_of_lockstep() {
     if !may_use_fifo() {
-        return hil_test_skip("SCHED_FIFO is not allowed here (run as root, as CI does)");
+        return hil_test_support::skip("SCHED_FIFO is not allowed here (run as root, as CI does)");
     }
     let _throttle = match hil_rt::setup::ThrottleOff::engage() {
         Ok(g) => g,
-        Err(e) => return hil_test_skip(&format!("cannot turn RT throttling off: {e}")),
+        Err(e) => return hil_test_support::skip(format!("cannot turn RT throttling off: {e}")),
     };
     let rig = rig("rt50k");
     let dir = std::env::temp_dir().join(&rig);
