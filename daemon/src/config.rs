@@ -39,7 +39,64 @@ pub struct DaemonConfig {
     /// Per-cycle recording of every run.
     #[serde(default)]
     pub recording: RecordingSection,
+    /// The outputs this rig may ever be driven to.
+    #[serde(default)]
+    pub output: OutputSection,
 }
+
+/// `[output]`: the rig's own output envelope (actuator units, V). An experiment's
+/// `[limits]` must lie inside it, so no experiment file can widen what the amplifier is
+/// driven to; the daemon's safe value (`idle.safe_output`) lies inside it too.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSection {
+    /// Lowest output any experiment may ask for.
+    pub min: f64,
+    /// Highest output any experiment may ask for.
+    pub max: f64,
+}
+
+impl Default for OutputSection {
+    fn default() -> Self {
+        // Wide enough for every shipped example; a deployment sets its amplifier's range.
+        Self {
+            min: -150.0,
+            max: 150.0,
+        }
+    }
+}
+
+impl OutputSection {
+    /// Whether an experiment's limits lie inside the envelope; the error names the key.
+    pub fn admits(&self, l: &crate::experiment::LimitsFile) -> Result<(), ConfigError> {
+        let out = |key: &str, v: f64| {
+            invalid(
+                "experiment",
+                key,
+                format!(
+                    "{v} is outside the rig's output envelope [{}, {}] (daemon config [output])",
+                    self.min, self.max
+                ),
+            )
+        };
+        for (key, v) in [
+            ("limits.output_min", l.output_min),
+            ("limits.output_max", l.output_max),
+            ("limits.safe_output", l.safe_output),
+        ] {
+            if !(self.min..=self.max).contains(&v) {
+                return Err(out(key, v));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Largest stack prefault accepted, KiB: the cycle's frames need far less, and the
+/// thread's stack is this plus 4 MiB.
+pub const MAX_PREFAULT_STACK_KIB: usize = 64 * 1024;
+/// Shortest progress interval, s: more often floods the log for nothing.
+pub const MIN_PROGRESS_S: f64 = 0.1;
 
 /// `[recording]`: every cycle of every run to `telemetry.npy` (and `.csv`) in the run's
 /// output directory, by a normal-priority thread off the real-time core.
@@ -169,20 +226,102 @@ impl DaemonConfig {
                 format!("must be 1..=10000, got {}", cfg.idle.heartbeat_ms),
             ));
         }
-        if !cfg.idle.safe_output.is_finite() {
-            return Err(invalid(origin, "idle.safe_output", "must be finite"));
+        if rt.prefault_stack_kib > MAX_PREFAULT_STACK_KIB {
+            return Err(invalid(
+                origin,
+                "realtime.prefault_stack_kib",
+                format!(
+                    "must be at most {MAX_PREFAULT_STACK_KIB} (64 MiB), got {}",
+                    rt.prefault_stack_kib
+                ),
+            ));
+        }
+        let o = &cfg.output;
+        if !(o.min.is_finite() && o.max.is_finite() && o.min < o.max) {
+            return Err(invalid(
+                origin,
+                "output.min",
+                format!(
+                    "must be finite and below output.max ({} vs {})",
+                    o.min, o.max
+                ),
+            ));
+        }
+        let safe = cfg.idle.safe_output;
+        if !(o.min..=o.max).contains(&safe) {
+            return Err(invalid(
+                origin,
+                "idle.safe_output",
+                format!(
+                    "{safe} is outside [output.min, output.max] = [{}, {}]",
+                    o.min, o.max
+                ),
+            ));
         }
         let p = cfg.recording.progress_s;
-        if !(p.is_finite() && p >= 0.0) {
+        if !(p == 0.0 || (p.is_finite() && p >= MIN_PROGRESS_S)) {
             return Err(invalid(
                 origin,
                 "recording.progress_s",
-                format!("must be >= 0, got {p}"),
+                format!("must be 0 (off) or at least {MIN_PROGRESS_S} s, got {p}"),
             ));
         }
         if cfg.output_dir.is_empty() {
             return Err(invalid(origin, "output_dir", "must not be empty"));
         }
         Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn envelope(min: f64, max: f64) -> Result<DaemonConfig, ConfigError> {
+        let text = DEFAULT_DAEMON_CONFIG.replace(
+            "min = -150.0\nmax = 150.0",
+            &format!("min = {min:?}\nmax = {max:?}"),
+        );
+        assert_ne!(text, DEFAULT_DAEMON_CONFIG);
+        DaemonConfig::parse(&text, "test.toml")
+    }
+
+    fn key_of(r: Result<DaemonConfig, ConfigError>) -> String {
+        match r {
+            Err(ConfigError::Invalid { key, .. }) => key,
+            other => panic!("expected a refusal naming a key, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_default_parses() {
+        DaemonConfig::parse(DEFAULT_DAEMON_CONFIG, "default").unwrap();
+    }
+
+    #[test]
+    fn a_log_flooding_progress_interval_is_refused_by_name() {
+        let text = DEFAULT_DAEMON_CONFIG.replace("progress_s = 10.0", "progress_s = 1e-300");
+        assert_eq!(
+            key_of(DaemonConfig::parse(&text, "t")),
+            "recording.progress_s"
+        );
+        let off = DEFAULT_DAEMON_CONFIG.replace("progress_s = 10.0", "progress_s = 0.0");
+        DaemonConfig::parse(&off, "t").unwrap();
+    }
+
+    #[test]
+    fn a_100_gb_stack_prefault_is_refused_by_name() {
+        let text = DEFAULT_DAEMON_CONFIG
+            .replace("prefault_stack_kib = 256", "prefault_stack_kib = 104857600");
+        assert_eq!(
+            key_of(DaemonConfig::parse(&text, "t")),
+            "realtime.prefault_stack_kib"
+        );
+    }
+
+    #[test]
+    fn the_idle_safe_value_lies_in_the_envelope() {
+        assert_eq!(key_of(envelope(1.0, 2.0)), "idle.safe_output");
+        assert_eq!(key_of(envelope(3.0, 2.0)), "output.min");
     }
 }

@@ -11,6 +11,14 @@ pub enum ConfigError {
         /// The parser's message.
         detail: String,
     },
+    /// The file could not be read, or is not one a daemon would accept.
+    #[error("{origin}: {detail}")]
+    Read {
+        /// File name.
+        origin: String,
+        /// What is wrong.
+        detail: String,
+    },
     /// A value outside its range.
     #[error("{origin}: {key}: {reason}")]
     Invalid {

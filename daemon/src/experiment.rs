@@ -12,6 +12,135 @@ use crate::error::{invalid, parse, ConfigError};
 /// PI + feedforward + inverse loop (Table 3.1 gains) tracking a 10 Hz, 25 µm sine.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../default-experiment.toml");
 
+/// Longest experiment name, bytes: it names the run directory, with a time stamp after it.
+pub const MAX_NAME_BYTES: usize = 100;
+/// Longest run, s (30 days). Keeps every count derived from it (cycles, bytes) far from
+/// overflow: 30 days at the highest rate is 2.6e13 cycles.
+pub const MAX_DURATION_S: f64 = 30.0 * 86_400.0;
+/// Largest magnitude of a reference amplitude or offset and of a limit, output or
+/// actuator units. Beyond this the error's square overflows in the metrics.
+pub const MAX_SIGNAL: f64 = 1e6;
+/// Largest magnitude of any other number in an experiment file (gains, coefficients).
+pub const MAX_NUMBER: f64 = 1e15;
+/// Largest experiment file, bytes: what the control service carries, so a file that
+/// `hil check` accepts is one `hil run` can submit.
+pub const MAX_EXPERIMENT_BYTES: usize = shm_schema::MAX_EXPERIMENT_BYTES;
+
+/// Reads an experiment file for `check`, `run`, `demo` and `--once` alike: a regular file
+/// of at most [`MAX_EXPERIMENT_BYTES`], never read beyond that (a device or a pipe is
+/// refused before it is opened).
+pub fn read_experiment_file(path: &std::path::Path) -> Result<String, ConfigError> {
+    use std::io::Read;
+    let origin = path.display().to_string();
+    let fail = |detail: String| ConfigError::Read {
+        origin: origin.clone(),
+        detail,
+    };
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(fail(format!(
+            "not a regular file ({:?}); an experiment is a TOML file",
+            meta.file_type()
+        )));
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .map_err(|e| fail(e.to_string()))?
+        .take(MAX_EXPERIMENT_BYTES as u64 + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| fail(e.to_string()))?;
+    if bytes.len() > MAX_EXPERIMENT_BYTES {
+        return Err(fail(too_long(meta.len().max(bytes.len() as u64))));
+    }
+    String::from_utf8(bytes).map_err(|_| fail("not UTF-8 text".into()))
+}
+
+fn too_long(len: u64) -> String {
+    format!("{len} bytes; an experiment file may have at most {MAX_EXPERIMENT_BYTES}")
+}
+
+/// Why an experiment name cannot name a run directory, if it cannot.
+fn bad_name(name: &str) -> Option<String> {
+    if name.is_empty() {
+        return Some("must not be empty".into());
+    }
+    if name.len() > MAX_NAME_BYTES {
+        return Some(format!(
+            "{} bytes long; at most {MAX_NAME_BYTES}",
+            name.len()
+        ));
+    }
+    if !name
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+    {
+        return Some(format!("{name:?}: use letters, digits, '-', '_' and '.'"));
+    }
+    // "." and ".." would be the output directory or its parent; any leading dot hides it.
+    if name.starts_with('.') {
+        return Some(format!("{name:?}: must not start with '.'"));
+    }
+    None
+}
+
+/// The bound on a number at `key` (dotted), by what it is.
+fn bound_of(key: &str) -> f64 {
+    let last = key.rsplit('.').next().unwrap_or(key);
+    let signal = key.starts_with("limits.")
+        || key == "evaluation.settling_band"
+        || (key.starts_with("reference.") && matches!(last, "amplitude" | "offset"));
+    if signal {
+        MAX_SIGNAL
+    } else {
+        MAX_NUMBER
+    }
+}
+
+/// Every floating-point number in the file is finite and within its bound; the error
+/// names the key. Run before any arithmetic, so no sum or square downstream can overflow
+/// into a metric that does not serialise.
+fn check_magnitudes(v: &toml::Value, key: &str, origin: &str) -> Result<(), ConfigError> {
+    match v {
+        toml::Value::Float(x) => {
+            let bound = bound_of(key);
+            if !(x.is_finite() && x.abs() <= bound) {
+                return Err(invalid(
+                    origin,
+                    key,
+                    format!("{x} is out of range: |value| must be at most {bound:e}"),
+                ));
+            }
+        }
+        toml::Value::Integer(i) => {
+            let bound = bound_of(key);
+            if key != "seed" && (*i as f64).abs() > bound {
+                return Err(invalid(
+                    origin,
+                    key,
+                    format!("{i} is out of range: |value| must be at most {bound:e}"),
+                ));
+            }
+        }
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let sub = if key.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{key}.{k}")
+                };
+                check_magnitudes(v, &sub, origin)?;
+            }
+        }
+        toml::Value::Array(a) => {
+            for (i, v) in a.iter().enumerate() {
+                check_magnitudes(v, &format!("{key}[{i}]"), origin)?;
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
 /// How cycles are paced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -143,29 +272,35 @@ pub struct Prepared {
 impl Experiment {
     /// Parses and validates `text`; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        if text.len() > MAX_EXPERIMENT_BYTES {
+            return Err(ConfigError::Read {
+                origin: origin.to_owned(),
+                detail: too_long(text.len() as u64),
+            });
+        }
         let file: ExperimentFile = parse(text, origin)?;
         let bad = |key: &str, reason: String| invalid(origin, key, reason);
-        if file.name.is_empty()
-            || !file
-                .name
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
-        {
-            return Err(bad(
-                "name",
-                format!("{:?}: use letters, digits, '-', '_' and '.'", file.name),
-            ));
+        if let Some(why) = bad_name(&file.name) {
+            return Err(bad("name", why));
         }
+        let tree: toml::Value = parse(text, origin)?;
+        check_magnitudes(&tree, "", origin)?;
         if !(file.rate_hz.is_finite() && file.rate_hz > 0.0 && file.rate_hz <= 10e6) {
             return Err(bad(
                 "rate_hz",
                 format!("must be in (0, 1e7], got {}", file.rate_hz),
             ));
         }
-        if !(file.duration_s.is_finite() && file.duration_s > 0.0) {
+        if !(file.duration_s.is_finite()
+            && file.duration_s > 0.0
+            && file.duration_s <= MAX_DURATION_S)
+        {
             return Err(bad(
                 "duration_s",
-                format!("must be positive, got {}", file.duration_s),
+                format!(
+                    "must be in (0, {MAX_DURATION_S}] s (30 days), got {}",
+                    file.duration_s
+                ),
             ));
         }
         if file.peer_lost_after == 0 {
@@ -291,5 +426,117 @@ impl Experiment {
             controller: self.file.controller.build(self.ts()).map_err(bad)?,
             reference: self.file.reference.build().map_err(bad)?,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(from: &str, to: &str) -> Result<Experiment, ConfigError> {
+        let text = DEFAULT_EXPERIMENT.replacen(from, to, 1);
+        assert_ne!(text, DEFAULT_EXPERIMENT, "{from:?} is not in the default");
+        Experiment::parse(&text, "t.toml")
+    }
+
+    fn key_of(r: Result<Experiment, ConfigError>) -> String {
+        match r {
+            Err(ConfigError::Invalid { key, .. }) => key,
+            other => panic!(
+                "expected a refusal naming a key, got {:?}",
+                other.map(|_| ())
+            ),
+        }
+    }
+
+    fn name_line() -> &'static str {
+        DEFAULT_EXPERIMENT
+            .lines()
+            .find(|l| l.starts_with("name ="))
+            .unwrap()
+    }
+
+    #[test]
+    fn names_must_make_a_visible_file_name_of_sane_length() {
+        for bad in [
+            ".",
+            "..",
+            ".hidden",
+            "",
+            &"a".repeat(MAX_NAME_BYTES + 1),
+            "a/b",
+        ] {
+            let r = with(name_line(), &format!("name = {bad:?}"));
+            assert_eq!(key_of(r), "name", "{bad:?}");
+        }
+        with(
+            name_line(),
+            &format!("name = {:?}", "a".repeat(MAX_NAME_BYTES)),
+        )
+        .unwrap();
+        with(name_line(), "name = \"v1.2-run_3\"").unwrap();
+    }
+
+    #[test]
+    fn an_endless_duration_is_refused_before_any_count_is_derived() {
+        let line = DEFAULT_EXPERIMENT
+            .lines()
+            .find(|l| l.starts_with("duration_s"))
+            .unwrap();
+        for d in ["1e300", "2592001.0", "inf"] {
+            assert_eq!(
+                key_of(with(line, &format!("duration_s = {d}"))),
+                "duration_s",
+                "{d}"
+            );
+        }
+        let e = with(line, "duration_s = 2592000.0").unwrap();
+        assert!(e.cycles > 0 && e.cycles < u64::MAX / 1024);
+    }
+
+    #[test]
+    fn huge_numbers_are_refused_by_key() {
+        let amp = DEFAULT_EXPERIMENT
+            .lines()
+            .find(|l| l.starts_with("amplitude"))
+            .unwrap();
+        assert_eq!(
+            key_of(with(amp, "amplitude = 1e308")),
+            "reference.amplitude"
+        );
+        assert_eq!(key_of(with(amp, "amplitude = 1e7")), "reference.amplitude");
+        let kp = DEFAULT_EXPERIMENT
+            .lines()
+            .find(|l| l.starts_with("kp"))
+            .unwrap();
+        assert_eq!(key_of(with(kp, "kp = 1e300")), "controller.kp");
+        assert_eq!(key_of(with(kp, "kp = nan")), "controller.kp");
+        let max = DEFAULT_EXPERIMENT
+            .lines()
+            .find(|l| l.starts_with("output_max"))
+            .unwrap();
+        assert_eq!(key_of(with(max, "output_max = 1e300")), "limits.output_max");
+    }
+
+    #[test]
+    fn a_file_too_big_to_submit_is_refused_by_check_too() {
+        let text = format!("{DEFAULT_EXPERIMENT}\n#{}\n", "x".repeat(17 * 1024));
+        let e = Experiment::parse(&text, "big.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("at most 16384"), "{e}");
+        let p = std::env::temp_dir().join(format!("big-exp-{}.toml", std::process::id()));
+        std::fs::write(&p, &text).unwrap();
+        let e = read_experiment_file(&p).unwrap_err().to_string();
+        std::fs::remove_file(&p).unwrap();
+        assert!(e.contains("at most 16384"), "{e}");
+    }
+
+    #[test]
+    fn a_device_is_refused_without_reading_it() {
+        let e = read_experiment_file(std::path::Path::new("/dev/zero"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a regular file"), "{e}");
     }
 }

@@ -9,10 +9,12 @@ use crate::RecorderError;
 /// each), five integers.
 pub const CSV_ROW_BYTES: u64 = 190;
 
-/// Bytes a recording of `cycles` records takes, with or without CSV.
-pub fn estimate_bytes(cycles: u64, csv: bool) -> u64 {
+/// Bytes a recording of `cycles` records takes, with or without CSV, plus the 10 %
+/// margin the check asks for; `None` if that does not fit a u64 (no disk holds it).
+pub fn estimate_bytes(cycles: u64, csv: bool) -> Option<u64> {
     let per = RECORD_BYTES as u64 + if csv { CSV_ROW_BYTES } else { 0 };
-    4096 + cycles * per
+    let raw = cycles.checked_mul(per)?.checked_add(4096)?;
+    raw.checked_add(raw / 10)
 }
 
 /// Free bytes for an unprivileged writer on the filesystem holding `dir`.
@@ -30,15 +32,16 @@ pub fn free_bytes(dir: &Path) -> std::io::Result<u64> {
 }
 
 /// Fails with [`RecorderError::DiskSpace`] unless `cycles` records (plus a 10 % margin)
-/// fit under `dir`.
+/// fit under `dir`. Integer arithmetic throughout: an estimate that would overflow is a
+/// recording no disk holds, never a small number.
 pub fn check_space(dir: &Path, cycles: u64, csv: bool) -> Result<(), RecorderError> {
-    let need = estimate_bytes(cycles, csv) as f64 * 1.1;
-    let free = free_bytes(dir).map_err(|e| RecorderError::io(dir, e))? as f64;
-    if need > free {
+    let free = free_bytes(dir).map_err(|e| RecorderError::io(dir, e))?;
+    let need = estimate_bytes(cycles, csv);
+    if need.is_none_or(|n| n > free) {
         return Err(RecorderError::DiskSpace {
             dir: dir.display().to_string(),
-            need_mb: need / 1e6,
-            free_mb: free / 1e6,
+            need_mb: need.map_or(f64::INFINITY, |n| n as f64 / 1e6),
+            free_mb: free as f64 / 1e6,
         });
     }
     Ok(())
@@ -50,8 +53,18 @@ mod tests {
 
     #[test]
     fn ten_minutes_at_20khz_is_under_a_gigabyte_without_csv() {
-        let b = estimate_bytes(20_000 * 600, false);
+        let b = estimate_bytes(20_000 * 600, false).unwrap();
         assert!(b < 1_000_000_000, "{b}");
+    }
+
+    #[test]
+    fn a_count_whose_size_overflows_is_refused_not_wrapped() {
+        // u64::MAX cycles once wrapped to a few kB and passed.
+        for cycles in [u64::MAX, u64::MAX / 68, u64::MAX / 258 + 1] {
+            assert_eq!(estimate_bytes(cycles, true), None, "{cycles}");
+            let e = check_space(&std::env::temp_dir(), cycles, true).unwrap_err();
+            assert!(e.to_string().contains("MB are free"), "{e}");
+        }
     }
 
     #[test]
