@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use hil_daemon::experiment::Experiment;
-use hil_daemon::summary::RunSummary;
+use hil_daemon::summary::{value, RunSummary};
 use hil_plot::{decimate_min_max, Axis, Chart, Series};
 use hil_recorder::{read_npy, Record, NPY_FILE};
 
@@ -97,8 +97,29 @@ fn label_runs(runs: &mut [Run]) {
     }
 }
 
+/// The time window is a range, or the plots would be empty or nonsense.
+fn check_window(args: &ReportArgs) -> Result<()> {
+    for (flag, v) in [("--from", args.from), ("--to", args.to)] {
+        if let Some(v) = v {
+            if !v.is_finite() || v < 0.0 {
+                bail!("{flag} {v}: must be a time in seconds, >= 0");
+            }
+        }
+    }
+    if let (Some(a), Some(b)) = (args.from, args.to) {
+        if a >= b {
+            bail!("--from {a} is not before --to {b}");
+        }
+    }
+    if args.columns == 0 {
+        bail!("--columns must be at least 1");
+    }
+    Ok(())
+}
+
 /// Runs `hil report`.
 pub fn report(args: ReportArgs) -> Result<i32> {
+    check_window(&args)?;
     let mut runs = args
         .runs
         .iter()
@@ -327,10 +348,10 @@ fn rows(runs: &[Run]) -> Vec<Row> {
                     format!("{}", s.rate_hz),
                     format!("{}/{}", s.cycles_done, s.cycles_planned),
                     end,
-                    format!("{:.4}", t.max_abs_error),
-                    format!("{:.4}", t.mean_abs_error),
-                    format!("{:.4}", t.rms_error),
-                    format!("{:.3}", t.peak_abs_u),
+                    value(t.max_abs_error, 4),
+                    value(t.mean_abs_error, 4),
+                    value(t.rms_error, 4),
+                    value(t.peak_abs_u, 3),
                     format!("{} / {}", s.missed_samples, s.overruns),
                     rec,
                     p999(&s.timing.wake_latency),
@@ -417,6 +438,24 @@ fn html(runs: &[Run], charts: &[(String, String)]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_empty_or_unreadable_time_window_is_refused() {
+        let args = |from: Option<f64>, to: Option<f64>| ReportArgs {
+            runs: vec![PathBuf::from("x")],
+            out: None,
+            from,
+            to,
+            columns: 1000,
+        };
+        assert!(check_window(&args(Some(2.0), Some(1.0))).is_err());
+        assert!(check_window(&args(Some(1.0), Some(1.0))).is_err());
+        assert!(check_window(&args(Some(f64::NAN), None)).is_err());
+        assert!(check_window(&args(None, Some(f64::INFINITY))).is_err());
+        assert!(check_window(&args(Some(-1.0), None)).is_err());
+        check_window(&args(Some(0.5), Some(1.0))).unwrap();
+        check_window(&args(None, None)).unwrap();
+    }
 
     #[test]
     fn log_histogram_counts_everything_in_20_bins_per_decade() {

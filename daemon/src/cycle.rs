@@ -84,6 +84,8 @@ pub struct RunControl {
     pub missed_samples: AtomicU64,
     /// Overruns so far.
     pub overruns: AtomicU64,
+    /// Set by the recorder when it cannot write; the run ends at the next cycle boundary.
+    pub recording_failed: AtomicBool,
 }
 
 /// Why a run ended.
@@ -106,6 +108,8 @@ pub enum EndReason {
     Transport(String),
     /// |e| exceeded `limits.abort_error`.
     ErrorLimit(String),
+    /// The recording could not be written.
+    RecordingFailed(String),
 }
 
 impl EndReason {
@@ -281,6 +285,10 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     while k < exp.cycles {
         if ctl.stop.load(Ordering::Relaxed) {
             out.end = EndReason::Stopped;
+            break;
+        }
+        if ctl.recording_failed.load(Ordering::Relaxed) {
+            out.end = EndReason::RecordingFailed(String::new());
             break;
         }
         if shutdown.load(Ordering::Relaxed) {

@@ -35,6 +35,8 @@ pub struct Finished {
     pub dir: Option<PathBuf>,
     /// Why writing failed, if it did.
     pub write_error: Option<String>,
+    /// Where the summary was saved instead, when the run directory could not take it.
+    pub fallback: Option<PathBuf>,
 }
 
 /// Peer state seen by the idle heartbeat, for status answers.
@@ -264,6 +266,7 @@ fn cycle_thread(
         let started = StartTime::now();
         let dir = create_run_dir(&root, &prepared.experiment.file.name);
         let mut rec_error = None;
+        let stop_run = control.clone();
         let recording = match (&dir, cfg.recording.enabled) {
             (Ok(d), true) => match Recording::start(RecordingOptions {
                 rig: cfg.rig.clone(),
@@ -273,6 +276,9 @@ fn cycle_thread(
                     .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
                 avoid_cpu: applied.cpu,
                 label: prepared.experiment.file.name.clone(),
+                on_failure: Some(hil_recorder::FailureHook(Arc::new(move || {
+                    stop_run.recording_failed.store(true, Ordering::SeqCst)
+                }))),
             }) {
                 Ok(r) => Some(r),
                 Err(e) => {
@@ -280,8 +286,16 @@ fn cycle_thread(
                     None
                 }
             },
+            (Err(e), true) => {
+                rec_error = Some(format!("creating the run directory: {e}"));
+                None
+            }
             _ => None,
         };
+        // A run that was to be recorded and cannot be does not drive the stage.
+        if rec_error.is_some() {
+            control.recording_failed.store(true, Ordering::SeqCst);
+        }
         // Realtime: publish and go on, a slow recorder loses records (counted) and the
         // loop never waits. Lockstep has no deadline, so it waits for the recorder.
         // The recorder's subscriber exists now: connect to it here, not in cycle 0.
@@ -322,6 +336,7 @@ fn cycle_thread(
             summary.files.push(MANIFEST_FILE.into());
         }
         summary.recording = stats;
+        summary.apply_recording_failure();
         let written = dir.and_then(|d| {
             summary.write_in(&outcome, &d)?;
             let manifest = Manifest::new(
@@ -344,10 +359,14 @@ fn cycle_thread(
                 Some(format!("writing results under {}: {e}", cfg.output_dir)),
             ),
         };
+        let fallback = write_error
+            .as_ref()
+            .and_then(|_| summary.write_fallback().ok());
         let _ = finished.send(Finished {
             summary,
             dir,
             write_error,
+            fallback,
         });
         next_hb = 0;
     }

@@ -8,22 +8,30 @@ use crate::cycle::{EndReason, RunOutcome};
 use crate::experiment::{Experiment, Mode};
 use crate::timing::TimingSummary;
 
-/// Tracking metrics over the evaluation window.
+/// Tracking metrics over the evaluation window. A metric that could not be measured (no
+/// sample in the window) or is not finite is NaN here and `null` in JSON, and the report
+/// says "not measured": never a 0 that reads as perfect tracking.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Tracking {
     /// Window start, s.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub window_start_s: f64,
     /// Samples in the window.
     pub samples: usize,
     /// max |e|.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub max_abs_error: f64,
     /// mean |e|.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub mean_abs_error: f64,
     /// RMS e.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub rms_error: f64,
     /// max |u| in the window.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub peak_abs_u: f64,
     /// max |u| over the whole run.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub peak_abs_u_run: f64,
     /// `[evaluation] settling_band`, output units.
     pub settling_band: Option<f64>,
@@ -44,6 +52,7 @@ pub struct RunSummary {
     /// Pacing.
     pub mode: Mode,
     /// Sample rate, Hz.
+    #[serde(with = "hil_recorder::finite_or_null")]
     pub rate_hz: f64,
     /// Period, ns.
     pub period_ns: u64,
@@ -98,6 +107,46 @@ pub fn create_run_dir(root: &Path, experiment: &str) -> std::io::Result<PathBuf>
     Ok(dir)
 }
 
+/// Where a summary goes when its run directory cannot take it (disk full, read-only):
+/// `$XDG_STATE_HOME/piezo-hil/` if that is set, else `/tmp/piezo-hil-<uid>/`. Both are
+/// the daemon user's own: a service unit may write /tmp, a home directory it often may
+/// not.
+pub fn fallback_dir() -> PathBuf {
+    match std::env::var_os("XDG_STATE_HOME").map(PathBuf::from) {
+        Some(p) if p.is_absolute() => p.join("piezo-hil"),
+        // SAFETY: getuid cannot fail.
+        _ => PathBuf::from(format!("/tmp/piezo-hil-{}", unsafe { libc::getuid() })),
+    }
+}
+
+/// Creates `dir` (mode 0700), or accepts it if it exists as a directory of this user's
+/// and nobody else's: in /tmp another user could have made it first to read or swap the
+/// summaries.
+fn make_private_dir(dir: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    match std::fs::DirBuilder::new()
+        .recursive(true)
+        .mode(0o700)
+        .create(dir)
+    {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(e),
+    }
+    let m = std::fs::symlink_metadata(dir)?;
+    // SAFETY: getuid cannot fail.
+    let me = unsafe { libc::getuid() };
+    if !m.is_dir() || m.uid() != me || m.permissions().mode() & 0o022 != 0 {
+        return Err(std::io::Error::other(format!(
+            "{} is not a private directory of uid {me} (owner uid {}, mode {:o})",
+            dir.display(),
+            m.uid(),
+            m.permissions().mode() & 0o7777
+        )));
+    }
+    Ok(())
+}
+
 /// Real-time setup of the cycle thread.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct RtState {
@@ -122,6 +171,8 @@ impl RunSummary {
         telemetry_dropped: u64,
     ) -> Self {
         let m = &outcome.metrics;
+        // Without a sample in the window nothing was measured: not a perfect 0.
+        let measured = |v: f64| if m.n > 0 { v } else { f64::NAN };
         Self {
             format: 1,
             version: env!("CARGO_PKG_VERSION").to_owned(),
@@ -144,10 +195,10 @@ impl RunSummary {
             tracking: Tracking {
                 window_start_s: outcome.eval_start_s,
                 samples: m.n,
-                max_abs_error: m.max_abs_error,
-                mean_abs_error: m.mean_abs_error,
-                rms_error: m.rms_error,
-                peak_abs_u: m.peak_abs_u,
+                max_abs_error: measured(m.max_abs_error),
+                mean_abs_error: measured(m.mean_abs_error),
+                rms_error: measured(m.rms_error),
+                peak_abs_u: measured(m.peak_abs_u),
                 peak_abs_u_run: outcome.peak_abs_u_run,
                 settling_band: outcome.settling_band,
                 settling_time_s: outcome.settling_time_s,
@@ -178,6 +229,33 @@ impl RunSummary {
         std::fs::write(dir.join("summary.json"), json + "\n")
     }
 
+    /// A recording that failed makes the run a fault, with the recorder's reason; a
+    /// fault that came first (the peer lost, say) stays the reason the run ended.
+    pub fn apply_recording_failure(&mut self) {
+        let Some(why) = self.recording.as_ref().and_then(|r| r.write_error.clone()) else {
+            return;
+        };
+        if matches!(self.end, EndReason::RecordingFailed(_)) || !self.end.is_fault() {
+            self.end = EndReason::RecordingFailed(why);
+            self.fault = true;
+        }
+    }
+
+    /// Saves `summary.json` where it can go when the run directory cannot take it (see
+    /// [`fallback_dir`]); returns the file.
+    pub fn write_fallback(&self) -> std::io::Result<PathBuf> {
+        let dir = fallback_dir();
+        make_private_dir(&dir)?;
+        let stamp = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_millis())
+            .unwrap_or(0);
+        let path = dir.join(format!("{}-{stamp}.summary.json", self.experiment));
+        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        std::fs::write(&path, json + "\n")?;
+        Ok(path)
+    }
+
     /// The report printed at the end of a run.
     pub fn report(&self) -> String {
         let t = &self.tracking;
@@ -192,8 +270,8 @@ impl RunSummary {
         };
         format!(
             "experiment {name} ({mode:?}, {rate} Hz, {done}/{planned} cycles) against {src}: {end}\n\
-             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max:.6}, mean |e| = {mean:.6}, \
-             RMS e = {rms:.6}, peak |u| = {pu:.4} (whole run {pur:.4}){settle}\n\
+             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max}, mean |e| = {mean}, \
+             RMS e = {rms}, peak |u| = {pu} (whole run {pur}){settle}\n\
              missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
              telemetry dropped {td}\n{rec}{table}",
             name = self.experiment,
@@ -204,11 +282,11 @@ impl RunSummary {
             src = if self.io_source.is_empty() { "?" } else { &self.io_source },
             ws = t.window_start_s,
             n = t.samples,
-            max = t.max_abs_error,
-            mean = t.mean_abs_error,
-            rms = t.rms_error,
-            pu = t.peak_abs_u,
-            pur = t.peak_abs_u_run,
+            max = value(t.max_abs_error, 6),
+            mean = value(t.mean_abs_error, 6),
+            rms = value(t.rms_error, 6),
+            pu = value(t.peak_abs_u, 4),
+            pur = value(t.peak_abs_u_run, 4),
             settle = match (t.settling_band, t.settling_time_s) {
                 (Some(b), Some(s)) => format!(", settled into ±{b} at {s:.6} s"),
                 (Some(b), None) => format!(", not settled into ±{b}"),
@@ -225,6 +303,17 @@ impl RunSummary {
     }
 }
 
+/// `v` with `decimals`, or "not measured" for NaN (see [`Tracking`]).
+pub fn value(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else if v.is_nan() {
+        "not measured".into()
+    } else {
+        format!("{v}")
+    }
+}
+
 fn recording_line(r: &hil_recorder::RecordingStats) -> String {
     format!(
         "recorded {} of {} records ({} lost, {:.1} MB, recorder CPU {:.1} % of a core){}\n",
@@ -237,4 +326,63 @@ fn recording_line(r: &hil_recorder::RecordingStats) -> String {
             .as_ref()
             .map_or(String::new(), |e| format!("; RECORDING FAILED: {e}"))
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::DEFAULT_EXPERIMENT;
+    use hil_control::metrics::Metrics;
+
+    fn outcome(metrics: Metrics) -> RunOutcome {
+        RunOutcome {
+            end: EndReason::Completed,
+            cycles_done: 10,
+            missed_samples: 0,
+            overruns: 0,
+            late_replies: 0,
+            refused_replies: 0,
+            io_status_seen: 0,
+            io_source: "test".into(),
+            metrics,
+            eval_start_s: 0.0,
+            peak_abs_u_run: f64::INFINITY,
+            settling_band: None,
+            settling_time_s: None,
+            timing: crate::timing::Timing::new(),
+            cycles_to_safe: None,
+        }
+    }
+
+    fn summary(metrics: Metrics) -> RunSummary {
+        let exp = Experiment::parse(DEFAULT_EXPERIMENT, "default").unwrap();
+        RunSummary::new(&exp, &outcome(metrics), RtState::default(), 0)
+    }
+
+    #[test]
+    fn a_non_finite_metric_still_round_trips_through_json() {
+        let s = summary(Metrics {
+            n: 5,
+            max_abs_error: f64::INFINITY,
+            mean_abs_error: f64::NAN,
+            rms_error: f64::INFINITY,
+            peak_abs_u: 1.0,
+        });
+        let json = serde_json::to_string(&s).unwrap();
+        let back: RunSummary = serde_json::from_str(&json).unwrap();
+        assert!(back.tracking.rms_error.is_nan());
+        assert!(back.tracking.peak_abs_u_run.is_nan());
+        assert_eq!(back.tracking.peak_abs_u, 1.0);
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert!(v["tracking"]["max_abs_error"].is_null());
+    }
+
+    #[test]
+    fn a_run_without_samples_reports_its_error_as_not_measured() {
+        let s = summary(Metrics::default());
+        assert!(s.tracking.max_abs_error.is_nan());
+        let r = s.report();
+        assert!(r.contains("max |e| = not measured"), "{r}");
+        assert!(!r.contains("max |e| = 0.000000"), "{r}");
+    }
 }

@@ -41,7 +41,15 @@ impl CsvWriter {
     /// Creates `path` with the header line.
     pub fn create(path: &Path) -> Result<Self, RecorderError> {
         let io = |e| RecorderError::io(path, e);
-        let mut out = BufWriter::with_capacity(1 << 20, File::create(path).map_err(io)?);
+        // Readable too: after a failed write the file is read back to cut a torn row.
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(path)
+            .map_err(io)?;
+        let mut out = BufWriter::with_capacity(1 << 20, file);
         writeln!(out, "{}", header()).map_err(io)?;
         Ok(Self {
             out,
@@ -77,11 +85,64 @@ impl CsvWriter {
         self.out.flush()?;
         self.out.get_ref().sync_all()
     }
+
+    /// After a failed write: drops what is still buffered (it cannot be written) and
+    /// returns the file.
+    pub fn abandon(self) -> File {
+        self.out.into_parts().0
+    }
+}
+
+/// Cuts a CSV file to its header and at most `rows` whole rows (a torn last row goes);
+/// returns the rows kept. Reads the file once; needs no new disk space.
+pub fn cut(file: &File, rows: u64) -> std::io::Result<u64> {
+    use std::io::{Read, Seek};
+    let mut f = file;
+    f.seek(std::io::SeekFrom::Start(0))?;
+    let mut r = std::io::BufReader::with_capacity(1 << 20, f);
+    let mut buf = [0u8; 64 * 1024];
+    // Lines ended so far (the header is the first), and where the last one ended.
+    let (mut lines, mut pos, mut end) = (0u64, 0u64, 0u64);
+    'scan: loop {
+        let n = r.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        for (i, b) in buf[..n].iter().enumerate() {
+            if *b == b'\n' {
+                lines += 1;
+                end = pos + i as u64 + 1;
+                if lines == rows + 1 {
+                    break 'scan;
+                }
+            }
+        }
+        pos += n as u64;
+    }
+    file.set_len(end)?;
+    file.sync_all()?;
+    Ok(lines.saturating_sub(1))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_torn_last_row_is_cut() {
+        let p = std::env::temp_dir().join(format!("csv-cut-{}.csv", std::process::id()));
+        std::fs::write(&p, "h\n1\n2\n3\n4,5").unwrap();
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&p)
+            .unwrap();
+        assert_eq!(cut(&f, 10).unwrap(), 3);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "h\n1\n2\n3\n");
+        assert_eq!(cut(&f, 2).unwrap(), 2);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "h\n1\n2\n");
+        std::fs::remove_file(&p).unwrap();
+    }
 
     #[test]
     fn header_names_carry_units() {

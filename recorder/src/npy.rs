@@ -100,6 +100,26 @@ impl NpyWriter {
         self.out.get_ref().sync_all()?;
         Ok(self.rows)
     }
+
+    /// After a failed write: drops what is still buffered (it cannot be written) and
+    /// returns the file with the number of whole rows it holds on disk.
+    pub fn abandon(self) -> std::io::Result<(File, u64)> {
+        let (file, _unwritten) = self.out.into_parts();
+        let len = file.metadata()?.len();
+        Ok((
+            file,
+            len.saturating_sub(NPY_HEADER_BYTES as u64) / RECORD_BYTES as u64,
+        ))
+    }
+}
+
+/// Cuts a `.npy` file written by [`NpyWriter`] to its first `rows` rows (a torn last row
+/// goes) and makes the header say so. Rewriting the header in place and shrinking the
+/// file need no new disk space, so this works on a full disk.
+pub fn cut(file: &File, rows: u64) -> std::io::Result<()> {
+    file.set_len(NPY_HEADER_BYTES as u64 + rows * RECORD_BYTES as u64)?;
+    file.write_all_at(&header(rows), 0)?;
+    file.sync_all()
 }
 
 /// Reads a `.npy` file written by [`NpyWriter`] (checks the dtype; rows beyond the
@@ -154,6 +174,35 @@ pub fn read_npy(path: &Path) -> Result<Vec<Record>, RecorderError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_abandoned_file_is_cut_to_whole_rows_and_its_header_agrees() {
+        let dir = std::env::temp_dir().join(format!("npy-cut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("a.npy");
+        let mut w = NpyWriter::create(&p).unwrap();
+        for k in 0..10u64 {
+            w.push(&Record {
+                seq: k,
+                ..Default::default()
+            })
+            .unwrap();
+        }
+        w.flush().unwrap();
+        // A torn eleventh row, as a full disk leaves it; the header still says 10.
+        let (file, rows) = w.abandon().unwrap();
+        file.write_all_at(&[1u8; 30], (NPY_HEADER_BYTES + 10 * RECORD_BYTES) as u64)
+            .unwrap();
+        assert_eq!(rows, 10);
+        cut(&file, 7).unwrap();
+        let back = read_npy(&p).unwrap();
+        assert_eq!(back.len(), 7);
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().len(),
+            (NPY_HEADER_BYTES + 7 * RECORD_BYTES) as u64
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn header_is_fixed_size_and_parses_back() {

@@ -58,6 +58,19 @@ pub struct RecordingOptions {
     pub avoid_cpu: Option<usize>,
     /// Name in progress lines.
     pub label: String,
+    /// Called once, from the writer thread, when the files cannot be written any more;
+    /// the daemon stops the run on it.
+    pub on_failure: Option<FailureHook>,
+}
+
+/// See [`RecordingOptions::on_failure`].
+#[derive(Clone)]
+pub struct FailureHook(pub Arc<dyn Fn() + Send + Sync>);
+
+impl std::fmt::Debug for FailureHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FailureHook")
+    }
 }
 
 /// The outcome of one recording, for the summary and the manifest.
@@ -92,10 +105,13 @@ pub struct RecordingStats {
     /// Bytes written.
     pub bytes: u64,
     /// CPU time of the recording threads (drain and writer), s.
+    #[serde(with = "crate::finite_or_null")]
     pub cpu_s: f64,
     /// Wall time of the recording thread, s.
+    #[serde(with = "crate::finite_or_null")]
     pub wall_s: f64,
     /// `cpu_s / wall_s`: the share of one core the recorder used.
+    #[serde(with = "crate::finite_or_null")]
     pub cpu_share: f64,
     /// Why records are missing from the files although they arrived, if any are.
     pub write_error: Option<String>,
@@ -262,6 +278,19 @@ impl Files {
         }
         Ok(())
     }
+
+    /// After a failed write: what is buffered is dropped, a torn last row is cut from
+    /// each file, and both are cut to the rows they both hold whole, with the .npy header
+    /// saying so. Returns that count: the records that are on disk, readable.
+    fn salvage(self) -> std::io::Result<u64> {
+        let (npy, npy_rows) = self.npy.abandon()?;
+        let rows = match self.csv {
+            Some(c) => crate::csv::cut(&c.abandon(), npy_rows)?,
+            None => npy_rows,
+        };
+        crate::npy::cut(&npy, rows)?;
+        Ok(rows)
+    }
 }
 
 fn file_bytes(dir: &Path, files: &[String]) -> u64 {
@@ -288,6 +317,7 @@ fn writer(
     pool: mpsc::Sender<Vec<Record>>,
     consumed: &AtomicU64,
     dir: &Path,
+    on_failure: Option<&FailureHook>,
 ) -> WriterOut {
     // SAFETY: plain syscalls on the calling thread.
     unsafe {
@@ -302,15 +332,31 @@ fn writer(
         cpu_s: 0.0,
     };
     let mut last_flush = Instant::now();
-    let fail = |what: &str, e: std::io::Error| Some(format!("{what} under {}: {e}", dir.display()));
+    // Stops the run, then leaves on disk only whole rows, and counts those.
+    let fail = |files: &mut Option<Files>, out: &mut WriterOut, what: &str, e: std::io::Error| {
+        if let Some(hook) = on_failure {
+            (hook.0)();
+        }
+        let mut msg = format!("{what} under {}: {e}", dir.display());
+        out.written = match files.take().map(Files::salvage) {
+            Some(Ok(rows)) => rows,
+            Some(Err(e2)) => {
+                msg.push_str(&format!(
+                    "; cutting the files to whole rows also failed: {e2}"
+                ));
+                0
+            }
+            None => out.written,
+        };
+        out.error = Some(msg);
+    };
     loop {
         match rx.recv_timeout(FLUSH_EVERY) {
             Ok(mut chunk) => {
                 if let Some(f) = &mut files {
                     for r in &chunk {
                         if let Err(e) = f.push(r) {
-                            out.error = fail("writing", e);
-                            files = None;
+                            fail(&mut files, &mut out, "writing", e);
                             break;
                         }
                         out.written += 1;
@@ -327,15 +373,20 @@ fn writer(
             last_flush = Instant::now();
             if let Some(f) = &mut files {
                 if let Err(e) = f.flush() {
-                    out.error = fail("writing", e);
-                    files = None;
+                    fail(&mut files, &mut out, "writing", e);
                 }
             }
         }
     }
-    if let Some(f) = files.take() {
-        if let Err(e) = f.finish() {
-            out.error = fail("closing files", e);
+    if let Some(mut f) = files.take() {
+        // Flush first, so a failure here still leaves the files usable to salvage.
+        match f.flush() {
+            Ok(()) => {
+                if let Err(e) = f.finish() {
+                    fail(&mut None, &mut out, "closing files", e);
+                }
+            }
+            Err(e) => fail(&mut Some(f), &mut out, "writing", e),
         }
     }
     out.cpu_s = thread_cpu_s() - cpu0;
@@ -388,9 +439,10 @@ fn record(
     let consumed = Arc::new(AtomicU64::new(0));
     let w2 = consumed.clone();
     let dir = opts.dir.clone();
+    let hook = opts.on_failure.clone();
     let writer = std::thread::Builder::new()
         .name("hil-rec-writer".into())
-        .spawn(move || writer(files, rx, pool_tx, &w2, &dir))
+        .spawn(move || writer(files, rx, pool_tx, &w2, &dir, hook.as_ref()))
         .map_err(|e| RecorderError::Thread(e.to_string()))?;
     let _ = ready.send(());
 
@@ -545,6 +597,7 @@ mod tests {
             progress_every: None,
             avoid_cpu: None,
             label: "unit".into(),
+            on_failure: None,
         })
         .unwrap();
         let ep = Endpoint::new(&rig, "unit-publisher").unwrap();
