@@ -156,7 +156,8 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
             let text = read(&experiment)?;
             Experiment::parse(&text, &experiment.display().to_string())?;
             let ep = Endpoint::new(rig, &client_name())?;
-            submit(&ep, &text, json)
+            let stop = hil_rt::shutdown::install()?;
+            Ok(submit(&ep, &text, json, stop)?.code)
         }
         Cmd::Check { experiment } => {
             let text = read(&experiment)?;
@@ -170,16 +171,26 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         Cmd::Status => {
             let ep = Endpoint::new(rig, &client_name())?;
             let ans = call(&ep, CONTROL_STATUS, "")?;
+            let detail: serde_json::Value =
+                serde_json::from_str(ans.validated_text()?).unwrap_or_default();
+            let which = match (&detail["running"], &detail["experiment"]) {
+                (serde_json::Value::String(n), _) | (_, serde_json::Value::String(n)) => {
+                    format!(" (run {} of {n})", ans.run_id)
+                }
+                _ => String::new(),
+            };
             println!(
-                "state {}: {}/{} cycles, {} missed samples, {} overruns",
+                "state {}{which}: {}/{} cycles, {} missed samples, {} overruns",
                 state_name(ans.state),
                 ans.cycles_done,
                 ans.cycles_total,
                 ans.missed_samples,
                 ans.overruns
             );
-            let detail: serde_json::Value =
-                serde_json::from_str(ans.validated_text()?).unwrap_or_default();
+            if ans.state == STATE_RUNNING {
+                // The run's own exchange is the peer check now; see missed samples.
+                println!("I/O peer: in the run");
+            }
             match detail.get("io_peer") {
                 Some(serde_json::Value::Null) => {
                     println!("I/O peer: has never answered (is hil-plant-sim or hil-daq running?)")
@@ -215,8 +226,8 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
     }
 }
 
-fn read(p: &PathBuf) -> Result<String> {
-    std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))
+fn read(p: &std::path::Path) -> Result<String> {
+    Ok(hil_daemon::experiment::read_experiment_file(p)?)
 }
 
 fn client_name() -> String {
@@ -226,7 +237,6 @@ fn client_name() -> String {
 fn state_name(s: u32) -> &'static str {
     match s {
         STATE_IDLE => "idle",
-        STATE_LOADED => "loaded",
         STATE_RUNNING => "running",
         STATE_FINISHED => "finished",
         STATE_FAULTED => "faulted",
@@ -234,8 +244,21 @@ fn state_name(s: u32) -> &'static str {
     }
 }
 
+/// Opens a control client, waiting a little if the service has no free client port
+/// (many clients at once) or does not exist yet.
+fn open_client(ep: &Endpoint) -> Result<ControlClient> {
+    let until = Instant::now() + Duration::from_secs(5);
+    loop {
+        match ControlClient::open(ep) {
+            Ok(c) => return Ok(c),
+            Err(e) if Instant::now() >= until => return Err(e.into()),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
 fn call(ep: &Endpoint, command: u32, text: &str) -> Result<Box<ControlAnswer>> {
-    let mut client = ControlClient::open(ep)?;
+    let mut client = open_client(ep)?;
     let ans = client.call(ep, command, text, Duration::from_secs(5))?;
     if ans.code != ANSWER_OK {
         bail!("the daemon refused: {}", ans.validated_text()?);
@@ -250,29 +273,54 @@ fn simple(rig: &str, command: u32) -> Result<i32> {
     Ok(0)
 }
 
-/// Loads and starts `text` on the daemon, shows progress, prints the summary. Exit status:
-/// 0 completed or stopped, 2 the run ended in a fault.
-fn submit(ep: &Endpoint, text: &str, json: bool) -> Result<i32> {
-    let stop = hil_rt::shutdown::install()?;
-    let mut client = ControlClient::open(ep)?;
+/// How a submitted run ended, as the client saw it.
+struct Submitted {
+    /// Exit status: 0 completed or stopped, 2 the run ended in a fault, 1 its results
+    /// could not be written.
+    code: i32,
+    /// Whether this client stopped the run on a signal (Ctrl-C).
+    interrupted: bool,
+}
+
+/// Submits `text` to the daemon (validated and started in one request), follows that
+/// run and no other by its id, prints its summary. `stop` (the signal flag) stops it.
+fn submit(
+    ep: &Endpoint,
+    text: &str,
+    json: bool,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Submitted> {
+    let mut client = open_client(ep)?;
     let t = Duration::from_secs(5);
-    for (cmd, body) in [(CONTROL_LOAD, text), (CONTROL_START, "")] {
-        let ans = client.call(ep, cmd, body, t)?;
-        if ans.code != ANSWER_OK {
-            bail!("the daemon refused: {}", ans.validated_text()?);
-        }
+    let ans = client.call(ep, CONTROL_SUBMIT, text, t)?;
+    if ans.code != ANSWER_OK {
+        bail!("the daemon refused: {}", ans.validated_text()?);
+    }
+    let run = ans.run_id;
+    if run == 0 {
+        bail!("the daemon started the run without telling its id (an older hil-daemon?)");
     }
     let started = Instant::now();
     let mut last_print = Instant::now() - Duration::from_secs(1);
     let mut stop_sent = false;
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let summary: RunSummary = loop {
+    let (summary, extra): (RunSummary, serde_json::Value) = loop {
         if stop.load(Ordering::Relaxed) && !stop_sent {
             eprintln!("\nhil: stopping the experiment (outputs go safe; the summary is kept)");
-            client.call(ep, CONTROL_STOP, "", t)?;
+            // Refused if the run already ended: the summary is collected below anyway.
+            let _ = client.call_run(ep, CONTROL_STOP, run, "", t)?;
             stop_sent = true;
         }
-        let ans = client.call(ep, CONTROL_STATUS, "", t)?;
+        let ans = client.call_run(ep, CONTROL_STATUS, run, "", t)?;
+        if ans.code != ANSWER_OK {
+            bail!("the daemon lost run {run}: {}", ans.validated_text()?);
+        }
+        if ans.run_id != run {
+            bail!(
+                "the daemon answered about run {} instead of run {run}",
+                ans.run_id
+            );
+        }
         match ans.state {
             STATE_RUNNING => {
                 if last_print.elapsed() >= Duration::from_millis(if tty { 200 } else { 2000 }) {
@@ -297,8 +345,11 @@ fn submit(ep: &Endpoint, text: &str, json: bool) -> Result<i32> {
             }
             STATE_FINISHED | STATE_FAULTED => {
                 let text = ans.validated_text()?;
-                break serde_json::from_str(text)
+                let v: serde_json::Value = serde_json::from_str(text)
                     .with_context(|| format!("reading the daemon's summary: {text}"))?;
+                let s = serde_json::from_value(v.clone())
+                    .with_context(|| format!("reading the daemon's summary: {text}"))?;
+                break (s, v);
             }
             other => bail!("the daemon went {} without a summary", state_name(other)),
         }
@@ -308,10 +359,30 @@ fn submit(ep: &Endpoint, text: &str, json: bool) -> Result<i32> {
         eprintln!();
     }
     println!("{}", summary.report());
+    if let Some(d) = extra["output_dir"].as_str() {
+        println!("results written to {d}");
+    }
+    let write_error = extra["write_error"].as_str();
+    if let Some(e) = write_error {
+        println!("RESULTS NOT WRITTEN: {e}");
+    }
+    if let Some(f) = extra["summary_saved_at"].as_str() {
+        println!("summary saved at {f}");
+    }
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     }
-    Ok(if summary.fault { 2 } else { 0 })
+    let code = if summary.fault {
+        2
+    } else if write_error.is_some() {
+        1
+    } else {
+        0
+    };
+    Ok(Submitted {
+        code,
+        interrupted: stop_sent,
+    })
 }
 
 struct Children(Vec<(&'static str, Child)>);
@@ -416,12 +487,29 @@ fn demo(
         "hil demo: experiment {} ({} cycles at {} Hz, {:?}) on rig {rig}",
         exp.file.name, exp.cycles, exp.file.rate_hz, exp.file.mode
     );
+    // Before the children exist: a Ctrl-C from now on stops the run through this client,
+    // which then collects the summary and ends the children.
+    let stop = hil_rt::shutdown::install()?;
     let mut children = Children(Vec::new());
     let spawn = |args: &[String]| {
-        Command::new(&me)
-            .args(args)
+        use std::os::unix::process::CommandExt;
+        let mut cmd = Command::new(&me);
+        cmd.args(args)
             .stdin(Stdio::null())
-            .spawn()
+            // A process group of their own: the terminal's Ctrl-C goes to this client
+            // only. The daemon would otherwise end the run on it and leave our STOP and
+            // the summary request unanswered.
+            .process_group(0);
+        // SAFETY: prctl is async-signal-safe and touches only the child.
+        unsafe {
+            cmd.pre_exec(|| {
+                // Out of the terminal's group, nothing else would end them if this
+                // client died: let the kernel send the SIGTERM our Drop would.
+                libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+                Ok(())
+            });
+        }
+        cmd.spawn()
             .with_context(|| format!("starting {} {}", me.display(), args.join(" ")))
     };
     children.0.push(("hil-plant-sim", spawn(&sim_args)?));
@@ -436,6 +524,9 @@ fn demo(
                 bail!("{name} exited early with {status}");
             }
         }
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted before the experiment started");
+        }
         let mut client = ControlClient::open(&ep)?;
         if client
             .call(&ep, CONTROL_STATUS, "", Duration::from_millis(200))
@@ -447,7 +538,12 @@ fn demo(
             return Err(anyhow!("hil-daemon did not answer within 20 s"));
         }
     }
-    let code = submit(&ep, &text, false)?;
+    let done = submit(&ep, &text, false, stop)?;
     drop(children);
-    Ok(code)
+    if done.interrupted {
+        eprintln!("hil demo: interrupted; the run was stopped with its outputs safe");
+        // 128 + SIGINT, as a shell reports a job ended by Ctrl-C.
+        return Ok(if done.code == 0 { 130 } else { done.code });
+    }
+    Ok(done.code)
 }

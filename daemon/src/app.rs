@@ -1,5 +1,6 @@
 //! The `hil-daemon` program (also `hil daemon`): the real-time loop of one rig. It lives
 //! in the library so the `hil` client can run it as a child process of its own binary.
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -73,9 +74,10 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
     }
     let once = match &args.once {
         Some(p) => {
-            let t =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(Experiment::parse(&t, &p.display().to_string())?)
+            let t = crate::experiment::read_experiment_file(p)?;
+            let exp = Experiment::parse(&t, &p.display().to_string())?;
+            cfg.output.admits(&exp.file.limits)?;
+            Some(exp)
         }
         None => None,
     };
@@ -129,17 +131,20 @@ fn report(fin: &Finished, brief: bool) {
         eprintln!("{text}");
     }
     match (&fin.dir, &fin.write_error) {
-        (Some(d), _) => eprintln!("results written to {}", d.display()),
-        (None, Some(e)) => eprintln!("hil-daemon: {e}"),
+        (Some(d), None) => eprintln!("results written to {}", d.display()),
+        (_, Some(e)) => eprintln!("hil-daemon: {e}"),
         _ => {}
+    }
+    if let Some(f) = &fin.fallback {
+        eprintln!("hil-daemon: summary saved at {}", f.display());
     }
 }
 
 fn exit_code(fin: &Finished) -> i32 {
-    if fin.write_error.is_some() {
-        1
-    } else if fin.summary.fault {
+    if fin.summary.fault {
         2
+    } else if fin.write_error.is_some() {
+        1
     } else {
         0
     }
@@ -167,14 +172,28 @@ fn run_once(cfg: &DaemonConfig, cycle: &CycleThread, exp: Experiment) -> Result<
         .map_err(|_| anyhow::anyhow!("the cycle thread is gone"))?;
     let fin = cycle.finished.recv().context("the cycle thread is gone")?;
     report(&fin, false);
-    println!("{}", serde_json::to_string(&fin.summary)?);
+    println!("{}", summary_answer(&fin));
     Ok(exit_code(&fin))
 }
 
+/// Finished runs kept for their clients: a client polling a run that ended may find
+/// another run already started and ended meanwhile.
+const KEEP_FINISHED: usize = 16;
+
+struct Running {
+    control: Arc<RunControl>,
+    total: u64,
+    name: String,
+    id: u64,
+}
+
 struct ServiceState {
-    loaded: Option<Experiment>,
-    running: Option<(Arc<RunControl>, u64, String)>,
-    last: Option<Finished>,
+    running: Option<Running>,
+    /// Recent runs by id, oldest first.
+    done: VecDeque<(u64, Finished)>,
+    /// Id of the next run. Seeded from the wall clock so ids do not repeat across daemon
+    /// restarts: a client waiting on a run of a daemon that restarted is told so.
+    next_id: u64,
 }
 
 fn serve(
@@ -186,17 +205,23 @@ fn serve(
     let ep = Endpoint::new(&cfg.rig, "hil-daemon-control")?;
     let server = ControlServer::open(&ep)?;
     let mut st = ServiceState {
-        loaded: None,
         running: None,
-        last: None,
+        done: VecDeque::new(),
+        next_id: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(1, |d| d.as_millis() as u64)
+            .max(1),
     };
     let mut exit_code = 0;
     loop {
         if let Ok(fin) = cycle.finished.try_recv() {
             report(&fin, brief);
             let peer_lost = matches!(fin.summary.end, EndReason::PeerLost(_));
-            st.running = None;
-            st.last = Some(fin);
+            let id = st.running.take().map_or(0, |r| r.id);
+            st.done.push_back((id, fin));
+            while st.done.len() > KEEP_FINISHED {
+                st.done.pop_front();
+            }
             if peer_lost && cfg.on_peer_lost == OnPeerLost::Exit {
                 eprintln!("hil-daemon: I/O peer lost and on_peer_lost = \"exit\": exiting");
                 exit_code = 3;
@@ -218,6 +243,76 @@ fn serve(
     Ok(exit_code)
 }
 
+/// The JSON a client gets for a finished run: the summary, where it was written (or why
+/// not), and never more than one answer holds. The experiment text is dropped first if
+/// it must be (it is in the run directory), so the rest always parses.
+fn summary_answer(fin: &Finished) -> String {
+    let mut v = serde_json::to_value(&fin.summary).unwrap_or_default();
+    if let Some(d) = &fin.dir {
+        v["output_dir"] = serde_json::Value::String(d.display().to_string());
+    }
+    if let Some(e) = &fin.write_error {
+        v["write_error"] = serde_json::Value::String(e.clone());
+    }
+    if let Some(f) = &fin.fallback {
+        v["summary_saved_at"] = serde_json::Value::String(f.display().to_string());
+    }
+    let text = v.to_string();
+    if text.len() <= MAX_ANSWER_BYTES {
+        return text;
+    }
+    v["experiment_text"] = serde_json::Value::String(String::new());
+    v.to_string()
+}
+
+/// Validates, checks and starts `text` in one step, so no other client's request can
+/// come between the experiment it sent and the run it is told about.
+fn submit(
+    text: &str,
+    st: &mut ServiceState,
+    cycle: &CycleThread,
+    cfg: &DaemonConfig,
+) -> Result<(u64, String), String> {
+    let exp = Experiment::parse(text, "experiment").map_err(|e| e.to_string())?;
+    let name = exp.file.name.clone();
+    let refused = |why: String| format!("experiment {name:?} refused: {why}");
+    if let Some(r) = &st.running {
+        return Err(refused(format!(
+            "{:?} (run {}) is running; submit again when it has ended",
+            r.name, r.id
+        )));
+    }
+    cfg.output
+        .admits(&exp.file.limits)
+        .map_err(|e| refused(e.to_string()))?;
+    check_recording_space(cfg, &exp).map_err(refused)?;
+    let prepared = exp.prepare().map_err(|e| refused(e.to_string()))?;
+    let control = Arc::new(RunControl::default());
+    let total = exp.cycles;
+    cycle
+        .jobs
+        .send(Job {
+            prepared,
+            control: control.clone(),
+        })
+        .map_err(|_| refused("the cycle thread is gone".into()))?;
+    let id = st.next_id;
+    st.next_id += 1;
+    st.running = Some(Running {
+        control,
+        total,
+        name: name.clone(),
+        id,
+    });
+    Ok((
+        id,
+        format!(
+            "started {name} as run {id}: {total} cycles at {} Hz ({:?})",
+            exp.file.rate_hz, exp.file.mode
+        ),
+    ))
+}
+
 fn handle(
     req: &ControlRequest,
     ans: &mut ControlAnswer,
@@ -233,79 +328,64 @@ fn handle(
         Ok(t) => t,
         Err(e) => return refuse(ans, &format!("bad request: {e}")),
     };
+    let about = req.run_id;
     match req.command {
-        CONTROL_LOAD => {
-            if st.running.is_some() {
-                return refuse(ans, "an experiment is running; stop it first");
+        CONTROL_SUBMIT => match submit(text, st, cycle, cfg) {
+            Ok((id, msg)) => {
+                ans.run_id = id;
+                ans.set_text_lossy(&msg);
             }
-            match Experiment::parse(text, "experiment") {
-                Ok(exp) => {
-                    ans.set_text_lossy(&format!(
-                        "loaded {}: {} cycles at {} Hz ({:?})",
-                        exp.file.name, exp.cycles, exp.file.rate_hz, exp.file.mode
-                    ));
-                    st.loaded = Some(exp);
-                }
-                Err(e) => return refuse(ans, &e.to_string()),
-            }
-        }
-        CONTROL_START => {
-            if st.running.is_some() {
-                return refuse(ans, "an experiment is already running");
-            }
-            let Some(exp) = st.loaded.take() else {
-                return refuse(ans, "no experiment loaded");
-            };
-            if let Err(e) = check_recording_space(cfg, &exp) {
-                return refuse(ans, &e);
-            }
-            let prepared = match exp.prepare() {
-                Ok(p) => p,
-                Err(e) => return refuse(ans, &e.to_string()),
-            };
-            let control = Arc::new(RunControl::default());
-            let total = exp.cycles;
-            let name = exp.file.name.clone();
-            if cycle
-                .jobs
-                .send(Job {
-                    prepared,
-                    control: control.clone(),
-                })
-                .is_err()
-            {
-                return refuse(ans, "the cycle thread is gone");
-            }
-            st.last = None;
-            st.running = Some((control, total, name.clone()));
-            ans.set_text_lossy(&format!("started {name}"));
-        }
+            Err(msg) => return refuse(ans, &msg),
+        },
         CONTROL_STOP => match &st.running {
-            Some((c, _, _)) => {
-                c.stop.store(true, Ordering::SeqCst);
+            Some(r) if about == 0 || about == r.id => {
+                r.control.stop.store(true, Ordering::SeqCst);
                 ans.set_text_lossy("stop requested");
+            }
+            // A client stopping its own run must not stop the next one.
+            Some(r) => {
+                return refuse(
+                    ans,
+                    &format!("run {about} is not running (run {} is)", r.id),
+                )
             }
             None => return refuse(ans, "nothing is running"),
         },
         CONTROL_SHUTDOWN => {
-            if let Some((c, _, _)) = &st.running {
-                c.stop.store(true, Ordering::SeqCst);
+            if let Some(r) = &st.running {
+                r.control.stop.store(true, Ordering::SeqCst);
             }
             hil_rt::shutdown::flag().store(true, Ordering::SeqCst);
             ans.set_text_lossy("shutting down");
         }
         _ => {}
     }
-    // Every answer carries the state.
-    if let Some((c, total, _)) = &st.running {
+    // Every answer carries the state: of the run asked about, else of the current or
+    // last run.
+    let running = st.running.as_ref().filter(|r| about == 0 || r.id == about);
+    let finished = match (running, about) {
+        (Some(_), _) => None,
+        (None, 0) => st.done.back(),
+        (None, id) => st.done.iter().find(|(i, _)| *i == id),
+    };
+    if let Some(r) = running {
+        let c = &r.control;
+        ans.run_id = r.id;
         ans.state = STATE_RUNNING;
         ans.cycles_done = c.cycles_done.load(Ordering::Relaxed);
-        ans.cycles_total = *total;
+        ans.cycles_total = r.total;
         ans.missed_samples = c.missed_samples.load(Ordering::Relaxed);
         ans.overruns = c.overruns.load(Ordering::Relaxed);
-    } else if let Some(fin) = &st.last {
+        if req.command == CONTROL_STATUS {
+            // The idle heartbeat pauses during a run; its "last answer" would be stale.
+            ans.set_text_lossy(
+                &serde_json::json!({ "running": r.name, "run_id": r.id }).to_string(),
+            );
+        }
+    } else if let Some((id, fin)) = finished {
         let s = &fin.summary;
-        ans.state = if s.fault {
+        ans.run_id = *id;
+        ans.state = if s.fault || fin.write_error.is_some() {
             STATE_FAULTED
         } else {
             STATE_FINISHED
@@ -315,14 +395,16 @@ fn handle(
         ans.missed_samples = s.missed_samples;
         ans.overruns = s.overruns;
         if req.command == CONTROL_STATUS {
-            let mut v = serde_json::to_value(s).unwrap_or_default();
-            if let Some(d) = &fin.dir {
-                v["output_dir"] = serde_json::Value::String(d.display().to_string());
-            }
-            ans.set_text_lossy(&v.to_string());
+            ans.set_text_lossy(&summary_answer(fin));
         }
-    } else if st.loaded.is_some() {
-        ans.state = STATE_LOADED;
+    } else if about != 0 && req.command == CONTROL_STATUS {
+        return refuse(
+            ans,
+            &format!(
+                "run {about} is not known to this daemon (it ended long ago, or the daemon \
+                 restarted)"
+            ),
+        );
     } else {
         ans.state = STATE_IDLE;
     }

@@ -4,7 +4,7 @@ use std::time::Instant;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
-use shm_schema::{ControlAnswer, ControlRequest, FrameError, Header, MAX_EXPERIMENT_BYTES};
+use shm_schema::{ControlAnswer, ControlRequest, FrameError};
 
 use crate::endpoint::port_error;
 use crate::{Endpoint, ExchangeError};
@@ -33,7 +33,11 @@ fn factory(
         .service_builder(&service)
         .request_response::<ControlRequest, ControlAnswer>()
         .max_servers(1)
-        .max_clients(8)
+        // Room for a lab's worth of clients at once (every `hil run`, `status` and `stop`
+        // holds one while it runs); a submission refused for want of a port would not
+        // name its experiment.
+        .max_clients(MAX_CONTROL_CLIENTS)
+        .max_nodes(MAX_CONTROL_CLIENTS + 4)
         .open_or_create()
         .map_err(|e| {
             let detail = format!("{e:?}");
@@ -50,6 +54,9 @@ fn factory(
             }
         })
 }
+
+/// Clients the control service admits at once.
+pub const MAX_CONTROL_CLIENTS: usize = 32;
 
 /// The daemon's end of the control service. Runs in a non-real-time thread.
 pub struct ControlServer {
@@ -153,13 +160,20 @@ impl ControlClient {
         text: &str,
         timeout: Duration,
     ) -> Result<Box<ControlAnswer>, ControlCallError> {
+        self.call_run(ep, command, 0, text, timeout)
+    }
+
+    /// As [`ControlClient::call`], about the run `run_id` (0: whichever).
+    pub fn call_run(
+        &mut self,
+        ep: &Endpoint,
+        command: u32,
+        run_id: u64,
+        text: &str,
+        timeout: Duration,
+    ) -> Result<Box<ControlAnswer>, ControlCallError> {
         self.seq += 1;
-        let mut request = Box::new(ControlRequest {
-            header: Header::new(self.seq, 0, 0),
-            command,
-            len: 0,
-            text: [0; MAX_EXPERIMENT_BYTES],
-        });
+        let mut request = Box::new(ControlRequest::new(self.seq, command, run_id));
         request.set_text(text)?;
         let loan = self.client.loan_uninit().map_err(|_| ExchangeError::Send {
             service: "control",

@@ -17,7 +17,7 @@ mod io_link;
 mod port;
 mod telemetry;
 
-pub use control::{ControlCallError, ControlClient, ControlServer};
+pub use control::{ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
 pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;
 pub use endpoint::Endpoint;

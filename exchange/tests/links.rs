@@ -154,7 +154,7 @@ fn control_requests_are_answered() {
             handled = server
                 .serve(|req, ans| {
                     let text = req.validated_text().unwrap().to_owned();
-                    ans.state = STATE_LOADED;
+                    ans.state = STATE_RUNNING;
                     ans.set_text_lossy(&format!("got {} bytes", text.len()));
                 })
                 .unwrap();
@@ -167,12 +167,12 @@ fn control_requests_are_answered() {
     let ans = client
         .call(
             &ep_c,
-            CONTROL_LOAD,
+            CONTROL_SUBMIT,
             "abc",
             std::time::Duration::from_secs(5),
         )
         .unwrap();
     t.join().unwrap();
-    assert_eq!(ans.state, STATE_LOADED);
+    assert_eq!(ans.state, STATE_RUNNING);
     assert_eq!(ans.validated_text().unwrap(), "got 3 bytes");
 }

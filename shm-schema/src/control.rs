@@ -1,6 +1,10 @@
-//! The daemon's control service (iceoryx2 request-response): a client loads an
-//! experiment, starts and stops it and asks for its status. Texts travel inline as
-//! fixed-size UTF-8 buffers so the service needs no dynamic payloads.
+//! The daemon's control service (iceoryx2 request-response): a client submits an
+//! experiment, which is validated and started in that one request, then follows and stops
+//! it by the run id the answer carries. Texts travel inline as fixed-size UTF-8 buffers
+//! so the service needs no dynamic payloads.
+//!
+//! Submission is one request, not a load followed by a start: with two requests, two
+//! clients submitting at once could each start the other's experiment.
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{FrameError, Header};
@@ -10,16 +14,19 @@ pub const MAX_EXPERIMENT_BYTES: usize = 16 * 1024;
 /// Largest answer text (an error message or a JSON summary), bytes.
 pub const MAX_ANSWER_BYTES: usize = 32 * 1024;
 
-/// Request: validate and load the experiment in `text` (TOML). Replaces a loaded one.
-pub const CONTROL_LOAD: u32 = 1;
-/// Request: start the loaded experiment.
-pub const CONTROL_START: u32 = 2;
-/// Request: stop the running experiment (outputs go safe, summary kept).
+// Commands 1 and 2 were a separate load and start; they are retired, not reused, so an
+// old client is refused instead of misunderstood.
+/// Request: stop the running experiment (outputs go safe, summary kept). With a nonzero
+/// `run_id`, only if that run is the one running.
 pub const CONTROL_STOP: u32 = 3;
-/// Request: report state and progress; after a run, the answer text is its JSON summary.
+/// Request: report state and progress. With a nonzero `run_id`, of that run (its JSON
+/// summary once it ended); with 0, of the daemon (the last run's summary, if any).
 pub const CONTROL_STATUS: u32 = 4;
 /// Request: stop any experiment and end the daemon process.
 pub const CONTROL_SHUTDOWN: u32 = 5;
+/// Request: validate the experiment in `text` (TOML) and start it, or refuse; the answer's
+/// `run_id` names the run.
+pub const CONTROL_SUBMIT: u32 = 6;
 
 /// Answer code: done.
 pub const ANSWER_OK: u32 = 0;
@@ -28,8 +35,6 @@ pub const ANSWER_REFUSED: u32 = 1;
 
 /// Daemon state: waiting, outputs safe, no experiment loaded.
 pub const STATE_IDLE: u32 = 1;
-/// Daemon state: an experiment is loaded and validated.
-pub const STATE_LOADED: u32 = 2;
 /// Daemon state: an experiment is running.
 pub const STATE_RUNNING: u32 = 3;
 /// Daemon state: the last experiment finished (its summary is available); idle otherwise.
@@ -40,7 +45,7 @@ pub const STATE_FAULTED: u32 = 5;
 
 /// Client → daemon.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlRequest.v1")]
+#[type_name("piezo_hil::ControlRequest.v2")]
 #[repr(C)]
 pub struct ControlRequest {
     /// Common header; `seq` is the client's request counter.
@@ -49,13 +54,15 @@ pub struct ControlRequest {
     pub command: u32,
     /// Bytes used in `text`.
     pub len: u32,
-    /// UTF-8 payload: the experiment TOML for [`CONTROL_LOAD`], empty otherwise.
+    /// The run a [`CONTROL_STATUS`] or [`CONTROL_STOP`] is about; 0: whichever.
+    pub run_id: u64,
+    /// UTF-8 payload: the experiment TOML for [`CONTROL_SUBMIT`], empty otherwise.
     pub text: [u8; MAX_EXPERIMENT_BYTES],
 }
 
 /// Daemon → client.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlAnswer.v1")]
+#[type_name("piezo_hil::ControlAnswer.v2")]
 #[repr(C)]
 pub struct ControlAnswer {
     /// Common header; `seq` echoes the request.
@@ -76,6 +83,9 @@ pub struct ControlAnswer {
     pub len: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The run the answer is about (the one started by a [`CONTROL_SUBMIT`], the one
+    /// asked about, or the current or last one); 0: none.
+    pub run_id: u64,
     /// UTF-8: an error message, or the JSON summary of the last experiment.
     pub text: [u8; MAX_ANSWER_BYTES],
 }
@@ -120,6 +130,17 @@ fn get_text<'a>(frame: &'static str, buf: &'a [u8], len: u32) -> Result<&'a str,
 }
 
 impl ControlRequest {
+    /// An empty request numbered `seq`.
+    pub const fn new(seq: u64, command: u32, run_id: u64) -> Self {
+        Self {
+            header: Header::new(seq, 0, 0),
+            command,
+            len: 0,
+            run_id,
+            text: [0; MAX_EXPERIMENT_BYTES],
+        }
+    }
+
     /// Writes `text` into the request.
     pub fn set_text(&mut self, text: &str) -> Result<(), TextTooLong> {
         put_text(&mut self.text, &mut self.len, text)
@@ -129,7 +150,10 @@ impl ControlRequest {
     pub fn validated_text(&self) -> Result<&str, FrameError> {
         const F: &str = "ControlRequest";
         self.header.check(F)?;
-        if !(CONTROL_LOAD..=CONTROL_SHUTDOWN).contains(&self.command) {
+        if !matches!(
+            self.command,
+            CONTROL_STOP | CONTROL_STATUS | CONTROL_SHUTDOWN | CONTROL_SUBMIT
+        ) {
             return Err(FrameError::UnknownKind {
                 frame: F,
                 field: "command",
@@ -153,6 +177,7 @@ impl ControlAnswer {
             overruns: 0,
             len: 0,
             reserved: 0,
+            run_id: 0,
             text: [0; MAX_ANSWER_BYTES],
         }
     }

@@ -16,7 +16,7 @@ pub const TELEMETRY_SAFE: u32 = 1 << 3;
 
 /// One control cycle.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Telemetry.v1")]
+#[type_name("piezo_hil::Telemetry.v2")]
 #[repr(C)]
 pub struct Telemetry {
     /// `seq` is the cycle number, `t_ref_ns` its deadline.

@@ -56,13 +56,15 @@ fn telemetry_layout() {
 fn control_layout() {
     assert_eq!(offset_of!(ControlRequest, command), 32);
     assert_eq!(offset_of!(ControlRequest, len), 36);
-    assert_eq!(offset_of!(ControlRequest, text), 40);
-    assert_eq!(size_of::<ControlRequest>(), 40 + MAX_EXPERIMENT_BYTES);
+    assert_eq!(offset_of!(ControlRequest, run_id), 40);
+    assert_eq!(offset_of!(ControlRequest, text), 48);
+    assert_eq!(size_of::<ControlRequest>(), 48 + MAX_EXPERIMENT_BYTES);
     assert_eq!(offset_of!(ControlAnswer, code), 32);
     assert_eq!(offset_of!(ControlAnswer, cycles_done), 40);
     assert_eq!(offset_of!(ControlAnswer, len), 72);
-    assert_eq!(offset_of!(ControlAnswer, text), 80);
-    assert_eq!(size_of::<ControlAnswer>(), 80 + MAX_ANSWER_BYTES);
+    assert_eq!(offset_of!(ControlAnswer, run_id), 80);
+    assert_eq!(offset_of!(ControlAnswer, text), 88);
+    assert_eq!(size_of::<ControlAnswer>(), 88 + MAX_ANSWER_BYTES);
 }
 
 #[test]

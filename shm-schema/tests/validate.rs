@@ -45,12 +45,7 @@ fn unknown_kind_and_channel_count_are_refused() {
 
 #[test]
 fn texts_round_trip_and_long_answers_are_cut_not_lost() {
-    let mut req = ControlRequest {
-        header: Header::new(1, 0, 0),
-        command: CONTROL_LOAD,
-        len: 0,
-        text: [0; MAX_EXPERIMENT_BYTES],
-    };
+    let mut req = ControlRequest::new(1, CONTROL_SUBMIT, 0);
     req.set_text("rate_hz = 1000\n").unwrap();
     assert_eq!(req.validated_text().unwrap(), "rate_hz = 1000\n");
     assert!(req.set_text(&"x".repeat(MAX_EXPERIMENT_BYTES + 1)).is_err());
@@ -69,4 +64,22 @@ fn rig_names_are_checked_and_namespace_services() {
     assert!(a.control().starts_with("piezo-hil/stage-1/"));
     assert!(ServiceNames::new("a/b").is_err());
     assert!(ServiceNames::new("").is_err());
+}
+
+#[test]
+fn the_retired_load_and_start_commands_are_refused() {
+    // A client that still loads and starts in two requests must be told, not obeyed.
+    for command in [1, 2] {
+        let req = ControlRequest::new(1, command, 0);
+        assert!(matches!(
+            req.validated_text(),
+            Err(FrameError::UnknownKind {
+                field: "command",
+                ..
+            })
+        ));
+    }
+    assert!(ControlRequest::new(1, CONTROL_SUBMIT, 0)
+        .validated_text()
+        .is_ok());
 }
