@@ -69,6 +69,9 @@ enum Cmd {
         /// Print the default experiment and exit.
         #[arg(long)]
         print_experiment: bool,
+        /// Run the daemon without real-time priority even where it could have it.
+        #[arg(long)]
+        no_rt: bool,
     },
     /// Print the built-in default experiment.
     DefaultExperiment,
@@ -216,12 +219,13 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
             plant_config,
             output_dir,
             print_experiment,
+            no_rt,
         } => {
             if print_experiment {
                 print!("{DEFAULT_EXPERIMENT}");
                 return Ok(0);
             }
-            demo(experiment, plant_config, &output_dir)
+            demo(experiment, plant_config, &output_dir, no_rt)
         }
     }
 }
@@ -429,6 +433,7 @@ fn demo(
     experiment: Option<PathBuf>,
     plant_config: Option<PathBuf>,
     output_dir: &str,
+    no_rt: bool,
 ) -> Result<i32> {
     let text = match &experiment {
         Some(p) => read(p)?,
@@ -458,7 +463,9 @@ fn demo(
         // This client prints the report; the daemon logs just the outcome.
         "--brief".into(),
     ];
-    if !missing.is_empty() {
+    if no_rt {
+        daemon_args.push("--no-rt".into());
+    } else if !missing.is_empty() {
         eprintln!(
             "hil demo: running the daemon with --no-rt ({})",
             missing

@@ -440,3 +440,190 @@ impl Drop for DaemonOnce {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
+
+/// A long-lived `hil daemon` (serving the control service, as deployed) on `rig`, without
+/// real-time priority, results under `output_dir`. SIGKILLed on drop if still alive.
+pub struct ServingDaemon {
+    /// The child.
+    pub child: Child,
+    /// Its rig.
+    pub rig: String,
+}
+
+impl ServingDaemon {
+    /// Starts it with `config` (daemon TOML) or the built-in default, and waits (up to
+    /// 20 s) until `hil status` gets an answer.
+    pub fn start(rig: &str, output_dir: &std::path::Path, config: Option<&str>) -> Self {
+        let mut cmd = Command::new(hil_binary());
+        cmd.args(["daemon", "--no-rt", "--brief", "--rig", rig, "--output-dir"])
+            .arg(output_dir);
+        if let Some(text) = config {
+            let p = std::env::temp_dir().join(format!("{rig}-daemon.toml"));
+            std::fs::write(&p, text).unwrap();
+            cmd.arg("--config").arg(p);
+        }
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("spawn hil daemon");
+        let mut d = Self {
+            child,
+            rig: rig.to_owned(),
+        };
+        let until = Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Ok(Some(status)) = d.child.try_wait() {
+                panic!("hil daemon exited early: {status}");
+            }
+            if d.hil(&["status"]).status.success() {
+                return d;
+            }
+            assert!(
+                Instant::now() < until,
+                "hil daemon did not answer within 20 s"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Runs `hil --rig <rig> ARGS` to completion.
+    pub fn hil(&self, args: &[&str]) -> std::process::Output {
+        Command::new(hil_binary())
+            .arg("--rig")
+            .arg(&self.rig)
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run hil")
+    }
+}
+
+impl Drop for ServingDaemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Whether every optional environment must be present (CI): a test that cannot set up
+/// what it needs then fails instead of skipping.
+pub fn require_all() -> bool {
+    std::env::var("HIL_REQUIRE_ALL").is_ok_and(|v| v == "1")
+}
+
+/// Skips a test that cannot set up what it needs, loudly, or fails under
+/// `HIL_REQUIRE_ALL=1`.
+pub fn skip(test: &str, why: &str) {
+    if require_all() {
+        panic!("{test}: cannot run ({why}) and HIL_REQUIRE_ALL=1");
+    }
+    println!("\n*** SKIPPED {test}: {why} (HIL_REQUIRE_ALL=1 makes this a failure) ***\n");
+    eprintln!("*** SKIPPED {test}: {why} ***");
+}
+
+/// A tmpfs mounted for one test (needs root), unmounted on drop.
+pub struct Tmpfs {
+    /// The mount point.
+    pub dir: PathBuf,
+}
+
+impl Tmpfs {
+    /// Mounts a tmpfs of `size` (as `mount -o size=`, e.g. "4m") at a fresh directory;
+    /// `Err` says why it could not.
+    pub fn mount(tag: &str, size: &str) -> Result<Self, String> {
+        let dir = std::env::temp_dir().join(format!("{tag}-tmpfs"));
+        let _ = Command::new("umount").arg(&dir).output();
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        let out = Command::new("mount")
+            .args([
+                "-t",
+                "tmpfs",
+                "-o",
+                &format!("size={size},mode=0755"),
+                "tmpfs",
+            ])
+            .arg(&dir)
+            .output()
+            .map_err(|e| format!("mount not runnable: {e}"))?;
+        if !out.status.success() {
+            return Err(format!(
+                "mount -t tmpfs failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            ));
+        }
+        Ok(Self { dir })
+    }
+
+    /// Makes the mount read-only.
+    pub fn remount_read_only(&self) {
+        let out = Command::new("mount")
+            .args(["-o", "remount,ro"])
+            .arg(&self.dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "remount,ro: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+
+    /// Writes a file that takes all the space left; returns its size.
+    pub fn fill(&self) -> u64 {
+        use std::io::Write;
+        let mut f = std::fs::File::create(self.dir.join("filler")).unwrap();
+        let chunk = vec![0x55u8; 4096];
+        let mut n = 0u64;
+        while f.write_all(&chunk).is_ok() {
+            n += chunk.len() as u64;
+        }
+        let _ = f.sync_all();
+        n
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.dir).output();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// Where the fault-matrix rows go: `target/fault-matrix/` of this workspace, or of
+/// `CARGO_TARGET_DIR` if that is set.
+pub fn fault_matrix_dir() -> PathBuf {
+    let workspace = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace")
+        .to_path_buf();
+    let target = match std::env::var_os("CARGO_TARGET_DIR") {
+        Some(t) => workspace.join(t),
+        None => workspace.join("target"),
+    };
+    target.join("fault-matrix")
+}
+
+/// Records one row of the fault matrix (`docs/fault-matrix.md`) for the test `test`: the
+/// fault, how it was injected, the outcome, the time to the safe output and the records
+/// lost, as measured by that test. One JSON line in `<fault_matrix_dir>/<test>.json`,
+/// replaced on each run.
+pub fn fault_matrix_row(
+    test: &str,
+    fault: &str,
+    injected: &str,
+    outcome: &str,
+    time_to_safe: &str,
+    records_lost: &str,
+) {
+    let dir = fault_matrix_dir();
+    std::fs::create_dir_all(&dir).unwrap();
+    let row = serde_json::json!({
+        "fault": fault,
+        "injected": injected,
+        "outcome": outcome,
+        "time_to_safe": time_to_safe,
+        "records_lost": records_lost,
+    });
+    std::fs::write(dir.join(format!("{test}.json")), format!("{row}\n")).unwrap();
+}

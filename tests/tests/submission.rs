@@ -1,0 +1,172 @@
+//! Submissions to one long-lived daemon from many clients at once: exactly one runs, every
+//! other client is refused by its own experiment's name, and the one that runs is told
+//! about its own run and no other.
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use hil_tests::*;
+
+/// A realtime run at 1 kHz that lasts until it is stopped: long enough that every other
+/// submission arrives while it runs. Lenient on misses, since twenty clients start at
+/// once on this machine's two cores.
+fn long_run(name: &str) -> String {
+    format!(
+        r#"
+name = "{name}"
+mode = "realtime"
+rate_hz = 1000.0
+duration_s = 60.0
+on_missed_sample = "hold"
+peer_lost_after = 100000
+reply_timeout_fraction = 0.9
+[limits]
+output_min = -20.0
+output_max = 150.0
+[reference]
+kind = "sine"
+amplitude = 25.0
+frequency = 10.0
+[controller]
+kind = "pi-ff"
+kp = 0.0
+ki = 50.0
+inverse = "nano-op65"
+"#
+    )
+}
+
+#[test]
+fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
+    const N: usize = 20;
+    let rig = rig("submit20");
+    let dir = std::env::temp_dir().join(&rig);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let _sim = SimProcess::start(&rig, None);
+    let runs = dir.join("runs");
+    let daemon = ServingDaemon::start(&rig, &runs, None);
+
+    let names: Vec<String> = (0..N).map(|i| format!("concurrent-{i:02}")).collect();
+    let files: Vec<_> = names
+        .iter()
+        .map(|n| {
+            let p = dir.join(format!("{n}.toml"));
+            std::fs::write(&p, long_run(n)).unwrap();
+            p
+        })
+        .collect();
+    let mut clients: Vec<Option<std::process::Child>> = files
+        .iter()
+        .map(|f| {
+            Some(
+                Command::new(hil_binary())
+                    .args(["--rig", &rig, "run"])
+                    .arg(f)
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap(),
+            )
+        })
+        .collect();
+
+    // Every refused client ends by itself; the one that runs goes on.
+    let until = Instant::now() + Duration::from_secs(60);
+    let mut outputs: Vec<Option<std::process::Output>> = (0..N).map(|_| None).collect();
+    let running = loop {
+        let mut alive = Vec::new();
+        for (i, c) in clients.iter_mut().enumerate() {
+            if let Some(child) = c {
+                if child.try_wait().unwrap().is_none() {
+                    alive.push(i);
+                } else {
+                    outputs[i] = Some(c.take().unwrap().wait_with_output().unwrap());
+                }
+            }
+        }
+        if alive.len() <= 1 {
+            break alive.first().copied();
+        }
+        assert!(
+            Instant::now() < until,
+            "{} clients still running after 60 s",
+            alive.len()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let winner = running.expect("one submission must still be running");
+
+    // While it runs, status names it, and shows no stale heartbeat answer.
+    let st = daemon.hil(&["status"]);
+    let st_out = String::from_utf8_lossy(&st.stdout).to_string();
+    println!("hil status during the run:\n{st_out}");
+    assert!(st.status.success(), "{st_out}");
+    assert!(st_out.contains("state running"), "{st_out}");
+    assert!(st_out.contains(&names[winner]), "{st_out}");
+    assert!(
+        !st_out.contains("last answer"),
+        "stale heartbeat shown: {st_out}"
+    );
+
+    let stop = daemon.hil(&["stop"]);
+    assert!(
+        stop.status.success(),
+        "{}",
+        String::from_utf8_lossy(&stop.stderr)
+    );
+    outputs[winner] = Some(clients[winner].take().unwrap().wait_with_output().unwrap());
+
+    let mut ran = 0;
+    let mut refused = 0;
+    for (i, out) in outputs.iter().enumerate() {
+        let out = out.as_ref().unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        if out.status.success() {
+            ran += 1;
+            assert_eq!(i, winner);
+            // Its own experiment's summary, and no other's.
+            assert!(
+                stdout.contains(&format!("experiment {} (", names[i])),
+                "client {i} printed another run's summary:\n{stdout}"
+            );
+            assert!(stdout.contains("stopped on request"), "{stdout}");
+        } else {
+            refused += 1;
+            assert!(
+                stderr.contains(&format!("experiment {:?} refused", names[i])),
+                "client {i} ({}) was not refused by its own name:\n{stderr}{stdout}",
+                names[i]
+            );
+            assert!(
+                !stdout.contains("experiment "),
+                "a refused client printed a summary:\n{stdout}"
+            );
+        }
+    }
+    assert_eq!((ran, refused), (1, N - 1));
+    let dirs: Vec<String> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(dirs.len(), 1, "exactly one run directory: {dirs:?}");
+    assert!(
+        dirs[0].starts_with(&format!("{}-", names[winner])),
+        "{dirs:?}"
+    );
+    fault_matrix_row(
+        "submission-concurrent",
+        "20 concurrent submissions to one daemon",
+        "20 `hil run` started at once on one rig",
+        &format!(
+            "1 ran ({}), {} refused naming their own experiment",
+            names[winner],
+            N - 1
+        ),
+        "no change: refused runs never drive the outputs",
+        "0",
+    );
+    drop(daemon);
+    let _ = std::fs::remove_dir_all(&dir);
+}
