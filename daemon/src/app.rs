@@ -423,3 +423,28 @@ fn handle(
         ans.set_text_lossy(&serde_json::json!({ "io_peer": peer }).to_string());
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_summary_always_fits_its_answer_and_parses() {
+        let mut s = crate::summary::tests::summary(Default::default());
+        // Escaping can double a 16 KiB experiment text past the answer's 32 KiB.
+        s.experiment_text = "\"\n".repeat(MAX_EXPERIMENT_BYTES / 2);
+        let fin = Finished {
+            summary: s,
+            dir: None,
+            write_error: Some("disk full".into()),
+            fallback: Some(PathBuf::from("/x/y.summary.json")),
+        };
+        let text = summary_answer(&fin);
+        assert!(text.len() <= MAX_ANSWER_BYTES, "{}", text.len());
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["write_error"], "disk full");
+        assert_eq!(v["summary_saved_at"], "/x/y.summary.json");
+        let back: crate::summary::RunSummary = serde_json::from_value(v).unwrap();
+        assert!(back.tracking.max_abs_error.is_nan());
+    }
+}

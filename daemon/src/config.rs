@@ -320,6 +320,37 @@ mod tests {
     }
 
     #[test]
+    fn experiments_must_lie_in_the_rigs_envelope() {
+        let env = OutputSection {
+            min: -10.0,
+            max: 100.0,
+        };
+        let limits = |lo: f64, hi: f64, safe: f64| crate::experiment::LimitsFile {
+            safe_output: safe,
+            output_min: lo,
+            output_max: hi,
+            abort_error: None,
+        };
+        env.admits(&limits(-10.0, 100.0, 0.0)).unwrap();
+        let key = |r: Result<(), ConfigError>| match r {
+            Err(ConfigError::Invalid { key, .. }) => key,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(
+            key(env.admits(&limits(-20.0, 100.0, 0.0))),
+            "limits.output_min"
+        );
+        assert_eq!(
+            key(env.admits(&limits(-10.0, 150.0, 0.0))),
+            "limits.output_max"
+        );
+        assert_eq!(
+            key(env.admits(&limits(-10.0, 100.0, 101.0))),
+            "limits.safe_output"
+        );
+    }
+
+    #[test]
     fn the_idle_safe_value_lies_in_the_envelope() {
         assert_eq!(key_of(envelope(1.0, 2.0)), "idle.safe_output");
         assert_eq!(key_of(envelope(3.0, 2.0)), "output.min");

@@ -329,7 +329,7 @@ fn recording_line(r: &hil_recorder::RecordingStats) -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::experiment::DEFAULT_EXPERIMENT;
     use hil_control::metrics::Metrics;
@@ -354,7 +354,7 @@ mod tests {
         }
     }
 
-    fn summary(metrics: Metrics) -> RunSummary {
+    pub(crate) fn summary(metrics: Metrics) -> RunSummary {
         let exp = Experiment::parse(DEFAULT_EXPERIMENT, "default").unwrap();
         RunSummary::new(&exp, &outcome(metrics), RtState::default(), 0)
     }
