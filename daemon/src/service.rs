@@ -359,9 +359,19 @@ fn cycle_thread(
                 Some(format!("writing results under {}: {e}", cfg.output_dir)),
             ),
         };
-        let fallback = write_error
-            .as_ref()
-            .and_then(|_| summary.write_fallback().ok());
+        let (write_error, fallback) = match write_error {
+            None => (None, None),
+            Some(e) => match summary.write_fallback() {
+                Ok(p) => (Some(e), Some(p)),
+                Err(f) => (
+                    Some(format!(
+                        "{e}; saving the summary under {} failed too: {f}",
+                        crate::summary::fallback_dir().display()
+                    )),
+                    None,
+                ),
+            },
+        };
         let _ = finished.send(Finished {
             summary,
             dir,
