@@ -186,8 +186,9 @@ fn a_disk_that_fills_mid_run_stops_the_run_as_a_fault_and_keeps_whole_rows() {
         npy_len,
         (NPY_HEADER_BYTES + rows.len() * hil_recorder::RECORD_BYTES) as u64
     );
-    for (k, r) in rows.iter().enumerate() {
-        assert_eq!(r.seq, k as u64, "row {k}");
+    // In order, none twice (a realtime run under load may skip cycles by overruns).
+    for (k, w) in rows.windows(2).enumerate() {
+        assert!(w[0].seq < w[1].seq, "rows {k} and {} out of order", k + 1);
     }
     let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
     assert!(

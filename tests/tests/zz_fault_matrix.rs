@@ -19,6 +19,18 @@ fn doc_path() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../docs/fault-matrix.md")
 }
 
+/// One cell: the field as a string; a number (or `<field>_ms`, as some writers give the
+/// time) as text; "n/a" where a writer had nothing to say.
+fn cell(v: &serde_json::Value, field: &str) -> String {
+    let text = match (&v[field], &v[format!("{field}_ms")]) {
+        (serde_json::Value::String(s), _) => s.clone(),
+        (serde_json::Value::Number(n), _) => n.to_string(),
+        (_, serde_json::Value::Number(ms)) => format!("{ms} ms"),
+        _ => "n/a".to_owned(),
+    };
+    text.replace('|', "\\|").replace('\n', " ")
+}
+
 /// Rows produced by this build's test runs, by fault.
 fn produced() -> BTreeMap<String, Vec<String>> {
     let mut rows = BTreeMap::new();
@@ -34,15 +46,10 @@ fn produced() -> BTreeMap<String, Vec<String>> {
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             let v: serde_json::Value = serde_json::from_str(line)
                 .unwrap_or_else(|e| panic!("{}: {e}: {line}", p.display()));
-            let cells: Vec<String> = FIELDS
-                .iter()
-                .map(|f| {
-                    v[f].as_str()
-                        .unwrap_or_else(|| panic!("{}: no string field {f}", p.display()))
-                        .replace('|', "\\|")
-                        .replace('\n', " ")
-                })
-                .collect();
+            if v["fault"].as_str().is_none_or(str::is_empty) {
+                panic!("{}: a row without a fault name: {line}", p.display());
+            }
+            let cells: Vec<String> = FIELDS.iter().map(|f| cell(&v, f)).collect();
             rows.insert(cells[0].clone(), cells);
         }
     }
