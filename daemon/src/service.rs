@@ -48,6 +48,8 @@ pub struct Finished {
     pub dir: Option<PathBuf>,
     /// Why writing failed, if it did.
     pub write_error: Option<String>,
+    /// Where the summary was saved instead, when the run directory could not take it.
+    pub fallback: Option<PathBuf>,
 }
 
 /// Peer state seen by the idle heartbeat, for status answers.
@@ -332,6 +334,7 @@ fn run_thread(
         let root = PathBuf::from(&cfg.output_dir);
         let dir = create_run_dir(&root, &prepared.experiment.file.name);
         let mut rec_error = None;
+        let stop_run = control.clone();
         let recording = match (&dir, cfg.recording.enabled) {
             (Ok(d), true) => match Recording::start(RecordingOptions {
                 rig: cfg.rig.clone(),
@@ -342,6 +345,9 @@ fn run_thread(
                     .then(|| Duration::from_secs_f64(cfg.recording.progress_s)),
                 avoid_cpu: rt_state.cpu,
                 label: prepared.experiment.file.name.clone(),
+                on_failure: Some(hil_recorder::FailureHook(Arc::new(move || {
+                    stop_run.recording_failed.store(true, Ordering::SeqCst)
+                }))),
             }) {
                 Ok(r) => Some(r),
                 Err(e) => {
@@ -349,8 +355,16 @@ fn run_thread(
                     None
                 }
             },
+            (Err(e), true) => {
+                rec_error = Some(format!("creating the run directory: {e}"));
+                None
+            }
             _ => None,
         };
+        // A run that was to be recorded and cannot be does not drive the stage.
+        if rec_error.is_some() {
+            control.recording_failed.store(true, Ordering::SeqCst);
+        }
         // Realtime: publish and go on, a slow recorder loses records (counted) and the
         // loop never waits. Lockstep has no deadline, so it waits for the recorder.
         let pacer = if lockstep {
@@ -418,6 +432,7 @@ fn write_results(
         summary.files.push(MANIFEST_FILE.into());
     }
     summary.recording = stats;
+    summary.apply_recording_failure();
     let written = dir.and_then(|d| {
         summary.write_in(outcome, &d)?;
         let manifest = Manifest::new(
@@ -440,10 +455,24 @@ fn write_results(
             Some(format!("writing results under {}: {e}", cfg.output_dir)),
         ),
     };
+    let (write_error, fallback) = match write_error {
+        None => (None, None),
+        Some(e) => match summary.write_fallback() {
+            Ok(p) => (Some(e), Some(p)),
+            Err(f) => (
+                Some(format!(
+                    "{e}; saving the summary under {} failed too: {f}",
+                    crate::summary::fallback_dir().display()
+                )),
+                None,
+            ),
+        },
+    };
     Finished {
         summary,
         dir,
         write_error,
+        fallback,
     }
 }
 

@@ -19,7 +19,7 @@ mod port;
 mod telemetry;
 mod telemetry_ring;
 
-pub use control::{ControlCallError, ControlClient, ControlServer};
+pub use control::{ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
 pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;
 pub use endpoint::Endpoint;

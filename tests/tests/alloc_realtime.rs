@@ -81,6 +81,7 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
             progress_every: None,
             avoid_cpu: None,
             label: "alloc".into(),
+            on_failure: None,
         })
         .unwrap();
         // A live view attaches a third of the way in, from another process's point of
