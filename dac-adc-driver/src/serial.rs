@@ -4,6 +4,13 @@
 //! `write`/`ppoll`/`read` directly, because those neither allocate nor round the reply
 //! budget to whole milliseconds. One command, one reply, no retransmission: a reply that
 //! is late, corrupt or missing is a missed sample.
+//!
+//! The descriptor is non-blocking and every write and read waits in `ppoll` with a time
+//! budget, so no call can hang on a board that stopped reading (a full line would
+//! otherwise block `write` for good, and with it SIGTERM). After any fault the line is
+//! resynchronised before the next command: stale bytes are read and thrown away, the
+//! decoder is reset and a lone delimiter ends whatever partial frame the board holds;
+//! the next good reply makes the line healthy again.
 use std::os::fd::{AsRawFd, RawFd};
 
 use shm_schema::{STATUS_OUTPUT_CLAMPED, STATUS_WATCHDOG_TRIPPED};
@@ -55,7 +62,8 @@ pub struct SerialBackend {
     seq: u32,
     decoder: FrameDecoder,
     healthy: bool,
-    unanswered: Option<u32>,
+    // A fault happened since the last good reply: resynchronise before the next command.
+    resync: bool,
     safe_uv: [i32; MAX_WIRE_CHANNELS],
     events: BackendEvents,
     stats: SerialStats,
@@ -63,6 +71,8 @@ pub struct SerialBackend {
     seed: u64,
     // The sample that answers BEGIN is outside the loop: it gets the CONFIGURE budget.
     generous_next: bool,
+    // When the current command's budget started, ns.
+    sent_at: u64,
 }
 
 impl SerialBackend {
@@ -87,13 +97,14 @@ impl SerialBackend {
             seq: 0,
             decoder: FrameDecoder::new(),
             healthy: false,
-            unanswered: None,
+            resync: false,
             safe_uv,
             events: BackendEvents::default(),
             stats: SerialStats::default(),
             period_ns: 1_000_000,
             seed: 0,
             generous_next: false,
+            sent_at: 0,
         };
         b.reopen()?;
         b.configure()?;
@@ -105,6 +116,11 @@ impl SerialBackend {
         self.stats
     }
 
+    /// Whether the last command got its reply (the line is in step with the board).
+    pub fn healthy(&self) -> bool {
+        self.healthy
+    }
+
     fn reopen(&mut self) -> Result<(), BackendError> {
         let dev = &self.settings.device;
         let port = serialport::new(dev, self.settings.baud)
@@ -114,17 +130,45 @@ impl SerialBackend {
                 device: dev.clone(),
                 reason: e.to_string(),
             })?;
-        self.fd = port.as_raw_fd();
+        let fd = port.as_raw_fd();
+        // SAFETY: fcntl on a descriptor we own; failure is reported, nothing is changed.
+        let nonblocking = unsafe {
+            let flags = libc::fcntl(fd, libc::F_GETFL);
+            flags >= 0 && libc::fcntl(fd, libc::F_SETFL, flags | libc::O_NONBLOCK) == 0
+        };
+        if !nonblocking {
+            return Err(BackendError::Open {
+                device: dev.clone(),
+                reason: format!(
+                    "cannot make the descriptor non-blocking: {}",
+                    std::io::Error::last_os_error()
+                ),
+            });
+        }
+        self.fd = fd;
         self.port = Some(port);
         self.decoder.reset();
         self.drain();
         Ok(())
     }
 
+    // After a fault: whatever the line holds belongs to earlier commands, a partial
+    // frame in the decoder will never be completed, and the board may hold a partial
+    // command of ours (a write cut short by its budget). The delimiter sent with the
+    // next command ends that on the board's side.
+    fn resynchronise(&mut self) {
+        self.drain();
+        self.decoder.reset();
+    }
+
     // Throws away whatever the line holds (replies to a previous driver's commands).
     fn drain(&mut self) {
         let mut buf = [0u8; 256];
-        while self.wait_readable(0) == Readable::Yes {
+        // Bounded: a board that floods the line must not keep the driver here.
+        for _ in 0..64 {
+            if self.wait(libc::POLLIN, 0) != Ready::Yes {
+                break;
+            }
             // SAFETY: fd is open while `port` is Some; buf is valid for its length.
             let n = unsafe { libc::read(self.fd, buf.as_mut_ptr().cast(), buf.len()) };
             if n <= 0 {
@@ -157,39 +201,71 @@ impl SerialBackend {
         self.stats.device_errors += 1;
         self.port = None;
         self.fd = -1;
-        self.healthy = false;
+        self.fault_seen();
         BackendError::Gone(what)
     }
 
-    fn send(&mut self, cmd: &Command) -> Result<(), BackendError> {
+    /// Writes `cmd`, waiting for room on the line until `deadline_ns` at most.
+    fn send(&mut self, cmd: &Command, deadline_ns: u64) -> Result<(), BackendError> {
         if self.port.is_none() {
             return Err(BackendError::Gone(
                 "the port was closed after an earlier failure",
             ));
         }
-        let mut wire = [0u8; MAX_WIRE];
-        let n = encode_command(cmd, &mut wire);
+        let mut frame = [0u8; MAX_WIRE];
+        let len = encode_command(cmd, &mut frame);
+        let mut wire = [0u8; MAX_WIRE + 1];
+        // After a fault, a leading delimiter ends any partial command the board holds
+        // (an empty frame, which it skips).
+        let lead = usize::from(core::mem::take(&mut self.resync));
+        if lead == 1 {
+            self.resynchronise();
+        }
+        wire[lead..lead + len].copy_from_slice(&frame[..len]);
+        let n = lead + len;
         let mut at = 0;
         while at < n {
             // SAFETY: fd is open while `port` is Some; the slice is valid.
             let w = unsafe { libc::write(self.fd, wire[at..n].as_ptr().cast(), n - at) };
-            if w < 0 {
-                let e = std::io::Error::last_os_error();
-                if e.kind() == std::io::ErrorKind::Interrupted {
-                    continue;
-                }
-                return Err(self.lost("write failed"));
+            if w >= 0 {
+                at += w as usize;
+                continue;
             }
-            at += w as usize;
+            match std::io::Error::last_os_error().kind() {
+                std::io::ErrorKind::Interrupted => {}
+                std::io::ErrorKind::WouldBlock => {
+                    let now = hil_rt::monotonic_ns();
+                    if now >= deadline_ns {
+                        // The board stopped reading. What went out may be half a
+                        // command: resynchronise before the next one.
+                        self.stats.timeouts += 1;
+                        self.fault_seen();
+                        return Err(BackendError::Timeout {
+                            budget_us: (deadline_ns - self.sent_at) / 1000,
+                        });
+                    }
+                    if self.wait(libc::POLLOUT, deadline_ns - now) == Ready::Gone {
+                        return Err(self.lost("hung up (board unplugged?)"));
+                    }
+                }
+                _ => return Err(self.lost("write failed")),
+            }
         }
         self.stats.commands += 1;
         Ok(())
     }
 
-    fn wait_readable(&self, budget_ns: u64) -> Readable {
+    fn fault_seen(&mut self) {
+        self.healthy = false;
+        self.resync = true;
+    }
+
+    // One ppoll for `events`; a signal (EINTR) is an early "not yet": every caller
+    // re-checks its deadline, so a signal never extends a wait and never hangs one.
+    fn wait(&self, events: libc::c_short, budget_ns: u64) -> Ready {
         let mut pfd = libc::pollfd {
             fd: self.fd,
-            events: libc::POLLIN,
+            events,
             revents: 0,
         };
         let ts = libc::timespec {
@@ -198,26 +274,26 @@ impl SerialBackend {
         };
         // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
         let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
-        if r < 0 {
-            return Readable::No;
+        if r <= 0 {
+            return Ready::No;
         }
-        if r == 0 {
-            return Readable::No;
-        }
-        if pfd.revents & libc::POLLIN != 0 {
-            Readable::Yes
+        if pfd.revents & events != 0 {
+            Ready::Yes
         } else if pfd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
-            Readable::Gone
+            Ready::Gone
         } else {
-            Readable::No
+            Ready::No
         }
     }
 
     /// Sends `cmd` and waits up to `budget_us` for its reply.
     fn transact(&mut self, cmd: &Command, budget_us: u64) -> Result<Reply, BackendError> {
-        self.send(cmd)?;
         let t0 = hil_rt::monotonic_ns();
+        self.sent_at = t0;
+        // One budget for writing and reading: a line that takes no bytes costs no more
+        // than one that returns none.
         let deadline = t0 + budget_us * 1000;
+        self.send(cmd, deadline)?;
         let mut buf = [0u8; 128];
         let mut found: Option<Reply> = None;
         let mut refused: Option<DecodeError> = None;
@@ -225,15 +301,15 @@ impl SerialBackend {
             let now = hil_rt::monotonic_ns();
             if now >= deadline {
                 self.stats.timeouts += 1;
-                self.healthy = false;
                 // Its rest may never come; the next reply must not be glued to it.
                 self.decoder.reset();
+                self.fault_seen();
                 return Err(BackendError::Timeout { budget_us });
             }
-            match self.wait_readable(deadline - now) {
-                Readable::No => continue,
-                Readable::Gone => return Err(self.lost("hung up (board unplugged?)")),
-                Readable::Yes => {}
+            match self.wait(libc::POLLIN, deadline - now) {
+                Ready::No => continue,
+                Ready::Gone => return Err(self.lost("hung up (board unplugged?)")),
+                Ready::Yes => {}
             }
             // SAFETY: fd is open while `port` is Some; buf is valid for its length.
             let n = unsafe { libc::read(self.fd, buf.as_mut_ptr().cast(), buf.len()) };
@@ -261,7 +337,6 @@ impl SerialBackend {
                                 found = Some(r);
                             }
                         }
-                        Ok(r) if Some(r.seq) == self.unanswered => self.unanswered = None,
                         Ok(_) => {
                             self.stats.stale += 1;
                             self.events.faults += 1;
@@ -279,6 +354,7 @@ impl SerialBackend {
             }
             if let Some(r) = found {
                 self.healthy = true;
+                self.resync = false;
                 self.note_status(r.status);
                 if r.status & (BOARD_REFUSED | BOARD_NOT_CONFIGURED) != 0 {
                     return Err(BackendError::Refused { status: r.status });
@@ -288,7 +364,7 @@ impl SerialBackend {
             // With one command outstanding a broken frame is almost surely its reply,
             // which will not come again: give up now rather than at the budget's end.
             if let Some(e) = refused {
-                self.healthy = false;
+                self.fault_seen();
                 return Err(BackendError::Frame(e));
             }
         }
@@ -340,7 +416,7 @@ impl SerialBackend {
 }
 
 #[derive(PartialEq, Eq)]
-enum Readable {
+enum Ready {
     Yes,
     No,
     Gone,
@@ -367,18 +443,13 @@ impl Backend for SerialBackend {
     }
 
     fn write_safe(&mut self) -> Result<(), BackendError> {
+        // Outside the loop (start, exit, end of a run, idle heartbeats, a watchdog): the
+        // board confirms, and reading its reply is what brings a faulted line back in
+        // step. A command sent without reading its reply would leave the reply on the
+        // line, and a line nobody reads fills up until the board stops reading too.
         let cmd = self.command(CMD_SAFE);
-        if self.healthy {
-            // Outside the loop (start, exit, idle heartbeats, a dead daemon): confirmation
-            // matters more than time, so the generous CONFIGURE budget applies.
-            let budget = self.settings.configure_timeout_ms * 1000;
-            self.transact(&cmd, budget).map(|_| ())
-        } else {
-            // The line just failed: do not spend another budget waiting. The board's
-            // reply, if it comes, is dropped quietly by the next transaction.
-            self.unanswered = Some(cmd.seq);
-            self.send(&cmd)
-        }
+        let budget = self.settings.configure_timeout_ms * 1000;
+        self.transact(&cmd, budget).map(|_| ())
     }
 
     fn begin(&mut self, period_ns: u64, seed: u64) -> Result<(), BackendError> {
@@ -387,8 +458,7 @@ impl Backend for SerialBackend {
         if self.port.is_none() {
             self.reopen()?;
         } else {
-            self.drain();
-            self.decoder.reset();
+            self.resynchronise();
         }
         self.configure()?;
         self.generous_next = true;

@@ -179,3 +179,122 @@ fn a_vanished_port_is_a_device_error_and_every_later_call_fails_fast() {
         Err(BackendError::Open { .. })
     ));
 }
+
+/// Runs `f` on a thread and fails if it has not finished within `limit`: a blocked
+/// write or read then fails the test instead of hanging it. The limit only catches a
+/// hang; nothing is asserted about how long `f` took.
+fn within<T: Send + 'static>(
+    limit: Duration,
+    what: &str,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> T {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx.recv_timeout(limit)
+        .unwrap_or_else(|_| panic!("{what}: still blocked after {limit:?}"))
+}
+
+fn short_budget(emu: &Emulator) -> SerialBackend {
+    SerialBackend::open(SerialSettings {
+        device: emu.link.display().to_string(),
+        baud: 115_200,
+        reply_timeout_us: 20_000,
+        configure_timeout_ms: 100,
+        board_watchdog_ms: 0,
+        safe_volts: vec![0.25],
+        inputs: 1,
+    })
+    .expect("open the emulated board")
+}
+
+#[test]
+fn after_a_stall_safe_commands_read_their_replies_and_the_line_never_jams() {
+    // Reply 1 answers CONFIGURE at open, 2 the CONFIGURE of begin, 3 a sample; the SAFE
+    // that reply 4 would answer meets a board that reads nothing for 1.5 s.
+    let emu = Emulator::start("jam", "stall@4:1500");
+    let mut b = short_budget(&emu);
+    b.begin(1_000_000, 1).unwrap();
+    let mut y = [0.0];
+    b.sample(&[0.25], &mut y).unwrap();
+    let (b, first, failed) = within(Duration::from_secs(120), "safe commands", move || {
+        let first = b.write_safe().map_err(|e| e.to_string());
+        assert!(!b.healthy());
+        // Idle heartbeats, as the daemon sends them: far more bytes than a pty holds.
+        // A driver that only sends would fill the line until the board, and then its
+        // own write, block.
+        let mut failed = 0;
+        for _ in 0..20_000 {
+            if b.write_safe().is_err() {
+                failed += 1;
+            }
+        }
+        (b, first, failed)
+    });
+    let mut b = b;
+    assert!(
+        first.as_ref().unwrap_err().contains("no reply"),
+        "{first:?}"
+    );
+    println!("{failed} of 20000 SAFE commands failed while the board was stalled");
+    assert!(b.healthy(), "a good reply makes the line healthy again");
+    assert!(failed < 20_000, "the line came back");
+    // The board is answering in step again: an exchange works at once.
+    b.begin(1_000_000, 1).unwrap();
+    b.sample(&[0.25], &mut y).unwrap();
+    for _ in 0..10 {
+        b.cycle(&[1.0], &mut y).unwrap();
+    }
+    assert!(b.healthy());
+}
+
+#[test]
+fn the_emulator_ends_on_sigterm_while_its_host_reads_nothing() {
+    use hil_daq::protocol::*;
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut emu = Emulator::start("deaf-host", "");
+    let mut tty = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY)
+        .open(&emu.link)
+        .unwrap();
+    // Commands until the line takes no more: the board's replies pile up unread.
+    let mut wire = [0u8; MAX_WIRE];
+    let mut sent = 0u32;
+    let mut refused_in_a_row = 0;
+    while refused_in_a_row < 200 && sent < 200_000 {
+        let n = encode_command(&Command::new(CMD_SAFE, sent + 1, 1, 1), &mut wire);
+        // A partial write leaves half a command, which the board refuses as one bad
+        // frame and answers nothing: harmless here.
+        match tty.write(&wire[..n]) {
+            Ok(_written) => {
+                sent += 1;
+                refused_in_a_row = 0;
+            }
+            Err(_) => {
+                refused_in_a_row += 1;
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+    println!("{sent} commands written, none of the replies read");
+    assert!(sent > 1000, "the line took only {sent} commands");
+    // SAFETY: kill(2) of our own child.
+    unsafe { libc::kill(emu.child.id() as i32, libc::SIGTERM) };
+    let until = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = emu.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < until,
+            "the emulator ignored SIGTERM while its host was not reading"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status:?}");
+    drop(tty);
+}

@@ -106,6 +106,19 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     }
 
     let pty = nix::pty::openpty(None, None).context("openpty")?;
+    // Non-blocking: a host that stops reading must not stop the board (nor its SIGTERM).
+    let mfd = pty.master.as_raw_fd();
+    // SAFETY: fcntl on a descriptor we own.
+    let ok = unsafe {
+        let flags = libc::fcntl(mfd, libc::F_GETFL);
+        flags >= 0 && libc::fcntl(mfd, libc::F_SETFL, flags | libc::O_NONBLOCK) == 0
+    };
+    if !ok {
+        bail!(
+            "making the pty non-blocking: {}",
+            std::io::Error::last_os_error()
+        );
+    }
     let slave_name = nix::unistd::ttyname(&pty.slave).context("ttyname of the pty")?;
     // Raw from the start: until hil-daq opens its end, the line discipline must not echo
     // or translate anything.
@@ -137,9 +150,9 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     // Keep the slave open until here: with no slave open, reads on the master fail.
     drop(pty.slave);
     drop(link);
-    let replies = outcome?;
+    let (replies, dropped) = outcome?;
     eprintln!(
-        "hil-daq-emulator: stopped after {replies} replies, {} cycles, {} frames refused, {} watchdog trips",
+        "hil-daq-emulator: stopped after {replies} replies, {} cycles, {} frames refused, {} watchdog trips, {dropped} reply bytes dropped (the host did not read)",
         board.cycle(),
         board.rx_errors,
         board.watchdog_trips
@@ -169,16 +182,43 @@ fn log_change(
     let _ = l.flush();
 }
 
-fn write_all(fd: &OwnedFd, bytes: &[u8]) -> Result<()> {
+/// How long a reply may wait for room on the line before it is dropped.
+const TX_BUDGET_NS: u64 = 20_000_000;
+
+/// Puts `bytes` on the line as a UART would: a host that does not read loses them (they
+/// overrun its buffer) instead of stopping the board. The descriptor is non-blocking, so
+/// no write can hang and SIGTERM is always seen; returns the bytes dropped.
+fn write_all(fd: &OwnedFd, bytes: &[u8], stop: &std::sync::atomic::AtomicBool) -> Result<usize> {
+    let deadline = hil_rt::monotonic_ns() + TX_BUDGET_NS;
     let mut at = 0;
     while at < bytes.len() {
         match nix::unistd::write(fd, &bytes[at..]) {
             Ok(n) => at += n,
-            Err(nix::errno::Errno::EINTR) | Err(nix::errno::Errno::EAGAIN) => {}
+            Err(nix::errno::Errno::EINTR) => {}
+            Err(nix::errno::Errno::EAGAIN) => {
+                let now = hil_rt::monotonic_ns();
+                if now >= deadline || stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    return Ok(bytes.len() - at);
+                }
+                let mut pfd = libc::pollfd {
+                    fd: fd.as_raw_fd(),
+                    events: libc::POLLOUT,
+                    revents: 0,
+                };
+                let wait = (deadline - now).min(1_000_000);
+                let ts = libc::timespec {
+                    tv_sec: 0,
+                    tv_nsec: wait as libc::c_long,
+                };
+                // SAFETY: one valid pollfd and timespec.
+                unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+            }
+            // EIO: nobody has the terminal open (hil-daq restarting): the bytes are lost.
+            Err(nix::errno::Errno::EIO) => return Ok(bytes.len() - at),
             Err(e) => bail!("writing to the line: {e}"),
         }
     }
-    Ok(())
+    Ok(0)
 }
 
 fn serve_line(
@@ -187,12 +227,13 @@ fn serve_line(
     injections: &[Injection],
     stop: &std::sync::atomic::AtomicBool,
     log: &mut Option<std::io::BufWriter<std::fs::File>>,
-) -> Result<u64> {
+) -> Result<(u64, usize)> {
     let mut decoder = FrameDecoder::new();
     let mut replies = 0u64;
     let mut buf = [0u8; 256];
     let mut wire = [0u8; MAX_WIRE];
     let mut stalled_until = 0u64;
+    let mut dropped = 0usize;
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         let now = hil_rt::monotonic_ns();
         if now < stalled_until {
@@ -254,7 +295,7 @@ fn serve_line(
             let len = encode_reply(&reply, &mut wire);
             let fault = injections.iter().find(|i| i.at == replies).map(|i| i.fault);
             match fault {
-                None => write_all(master, &wire[..len])?,
+                None => dropped += write_all(master, &wire[..len], stop)?,
                 Some(Fault::Corrupt) => {
                     let mut bad = wire;
                     // Never 0x00: that would be a delimiter, i.e. a truncation.
@@ -266,12 +307,12 @@ fn serve_line(
                     if bad[len / 2] == 0 {
                         bad[len / 2] = 0x5A;
                     }
-                    write_all(master, &bad[..len])?;
+                    dropped += write_all(master, &bad[..len], stop)?;
                 }
-                Some(Fault::Truncate) => write_all(master, &wire[..len / 2])?,
+                Some(Fault::Truncate) => dropped += write_all(master, &wire[..len / 2], stop)?,
                 Some(Fault::Duplicate) => {
-                    write_all(master, &wire[..len])?;
-                    write_all(master, &wire[..len])?;
+                    dropped += write_all(master, &wire[..len], stop)?;
+                    dropped += write_all(master, &wire[..len], stop)?;
                 }
                 Some(Fault::Stall(ms)) => {
                     stalled_until = hil_rt::monotonic_ns() + ms * 1_000_000;
@@ -290,7 +331,7 @@ fn serve_line(
                         let _ = writeln!(l, "t_ns={} vanish", hil_rt::monotonic_ns());
                         let _ = l.flush();
                     }
-                    return Ok(replies);
+                    return Ok((replies, dropped));
                 }
             }
             if let Some(why) = change {
@@ -298,5 +339,5 @@ fn serve_line(
             }
         }
     }
-    Ok(replies)
+    Ok((replies, dropped))
 }
