@@ -9,7 +9,8 @@ use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
 use crate::comedi::{ComediBackend, ComediSettings};
 use crate::serial::{SerialBackend, SerialSettings};
 use crate::{
-    Backend, BackendKind, DaemonWatch, DaqConfig, Driver, DriverSettings, DEFAULT_DAQ_CONFIG,
+    Backend, BackendKind, DaemonWatch, DaqConfig, Driver, DriverSettings, FaultLogger,
+    DEFAULT_DAQ_CONFIG,
 };
 
 /// Serve the daemon of one rig from a DAQ card, until SIGINT/SIGTERM; outputs safe at
@@ -153,10 +154,15 @@ fn run<B: Backend>(
             outputs: config.outputs.clone(),
             inputs: config.inputs.clone(),
             watchdog_cycles: config.watchdog_cycles,
+            device_dead_after_ms: config.device_dead_after_ms,
         },
         backend,
     )
     .context("writing the safe values at start")?;
+    driver.stop_on_give_up(stop);
+    // Before the real-time setup below, which the logging thread must not inherit.
+    let _log = FaultLogger::start(driver.fault_counters(), Duration::from_millis(100))
+        .context("starting the fault-log thread")?;
     if args.cpu.is_some() || args.priority.is_some() {
         hil_rt::apply_current_thread(&hil_rt::RtRequest {
             cpu: args.cpu,
@@ -199,9 +205,14 @@ fn run<B: Backend>(
     );
     let served = serve(&link, &mut driver, stop, policy, hil_rt::monotonic_ns);
     let safe = driver.make_safe();
+    let gave_up = driver.gave_up();
+    let why = match (hil_rt::shutdown::signal_name(), gave_up) {
+        (Some(sig), _) => sig.to_owned(),
+        (None, Some(_)) => "a dead card".to_owned(),
+        (None, None) => "request".to_owned(),
+    };
     eprintln!(
-        "hil-daq: stopped by {}; {:?}; {}; outputs {}",
-        hil_rt::shutdown::signal_name().unwrap_or("request"),
+        "hil-daq: stopped by {why}; {:?}; {}; outputs {}",
         driver.stats(),
         report(driver.backend()),
         match &safe {
@@ -210,5 +221,8 @@ fn run<B: Backend>(
         }
     );
     served?;
+    if let (None, Some(g)) = (hil_rt::shutdown::signal_name(), gave_up) {
+        bail!("{name}: {g}");
+    }
     Ok(())
 }

@@ -79,6 +79,8 @@ struct RawWatchdog {
     cycles: Spanned<u32>,
     #[serde(default = "yes")]
     watch_daemon_node: bool,
+    #[serde(default = "default_dead_ms")]
+    device_dead_after_ms: u64,
 }
 
 #[derive(Deserialize)]
@@ -107,6 +109,7 @@ impl Default for RawWatchdog {
         Self {
             cycles: default_cycles(),
             watch_daemon_node: true,
+            device_dead_after_ms: default_dead_ms(),
         }
     }
 }
@@ -122,6 +125,9 @@ fn default_configure_ms() -> u64 {
 }
 fn default_cycles() -> Spanned<u32> {
     Spanned::new(0..0, 10)
+}
+fn default_dead_ms() -> u64 {
+    10_000
 }
 fn yes() -> bool {
     true
@@ -199,6 +205,8 @@ pub struct DaqConfig {
     pub watchdog_cycles: u32,
     /// Also watch the daemon's iceoryx2 node.
     pub watch_daemon_node: bool,
+    /// Exit when every card operation failed for this long, ms (0: never).
+    pub device_dead_after_ms: u64,
     /// Daemon output i → card.
     pub outputs: Vec<OutputMap>,
     /// Card → daemon input i.
@@ -389,6 +397,7 @@ impl DaqConfig {
             comedi: raw.comedi,
             watchdog_cycles: cycles,
             watch_daemon_node: raw.watchdog.watch_daemon_node,
+            device_dead_after_ms: raw.watchdog.device_dead_after_ms,
             outputs,
             inputs,
         })

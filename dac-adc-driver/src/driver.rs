@@ -9,7 +9,14 @@ use hil_exchange::IoHandler;
 use shm_schema::*;
 
 use crate::config::{InputMap, OutputMap};
+use crate::faultlog::{FaultCounters, FaultKind};
 use crate::{Backend, BackendError, MAX_CARD};
+
+/// While the card keeps failing, the outputs are safe and the daemon has been quiet this
+/// long, the card is tried this often (a SAFE command, which also brings a faulted serial
+/// line back in step), so a dead card is noticed and a recovered one is seen without the
+/// daemon's frames. The quiet time keeps the probe out of a running loop.
+const PROBE_EVERY_NS: u64 = 250_000_000;
 
 /// Counters of a driver's life, for the exit report.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -39,6 +46,32 @@ pub struct DriverSettings {
     pub inputs: Vec<InputMap>,
     /// Outputs safe after this many periods without a frame.
     pub watchdog_cycles: u32,
+    /// Give up when every card operation failed for this long, ms (0: never): the
+    /// driver then stops serving, so its service manager can restart it.
+    pub device_dead_after_ms: u64,
+}
+
+/// Why the driver stopped serving by itself.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GaveUp {
+    /// How long every card operation had failed, ns.
+    pub failing_for_ns: u64,
+    /// The last failure.
+    pub last: FaultKind,
+    /// Its detail (see [`FaultKind::describe`]).
+    pub detail: u64,
+}
+
+impl std::fmt::Display for GaveUp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "every operation on the card failed for {:.1} s (last: {}); giving up so that \
+             the service manager restarts the driver",
+            self.failing_for_ns as f64 * 1e-9,
+            self.last.describe(self.detail)
+        )
+    }
 }
 
 /// An [`IoHandler`] over one [`Backend`].
@@ -64,6 +97,14 @@ pub struct Driver<B: Backend> {
     actuations: u64,
     sticky: u32,
     stats: DriverStats,
+    log: Arc<FaultCounters>,
+    now_ns: u64,
+    // Since when every card operation has failed (None: the last one worked).
+    failing_since: Option<u64>,
+    last_failure: (FaultKind, u64),
+    last_probe_ns: u64,
+    gave_up: Option<GaveUp>,
+    stop_on_give_up: Option<&'static AtomicBool>,
 }
 
 impl<B: Backend> Driver<B> {
@@ -123,9 +164,46 @@ impl<B: Backend> Driver<B> {
             actuations: 0,
             sticky: STATUS_OUTPUTS_SAFE,
             stats: DriverStats::default(),
+            log: Arc::new(FaultCounters::default()),
+            now_ns: 0,
+            failing_since: None,
+            last_failure: (FaultKind::DeviceLost, 0),
+            last_probe_ns: 0,
+            gave_up: None,
+            stop_on_give_up: None,
         };
         d.backend.write_safe()?;
         Ok(d)
+    }
+
+    /// The fault counters the loop writes, for a [`crate::FaultLogger`].
+    pub fn fault_counters(&self) -> Arc<FaultCounters> {
+        self.log.clone()
+    }
+
+    /// Sets `stop` when the driver gives up on a dead card (see
+    /// [`DriverSettings::device_dead_after_ms`]), so its serving loop ends.
+    pub fn stop_on_give_up(&mut self, stop: &'static AtomicBool) {
+        self.stop_on_give_up = Some(stop);
+    }
+
+    /// Why the driver gave up, if it did.
+    pub fn gave_up(&self) -> Option<GaveUp> {
+        self.gave_up
+    }
+
+    // Every card operation's result passes here: the dead-card clock.
+    fn track<T>(&mut self, r: Result<T, BackendError>) -> Result<T, BackendError> {
+        match &r {
+            Ok(_) => self.failing_since = None,
+            // A reading out of range comes from a working card.
+            Err(BackendError::OutOfRange { .. }) => {}
+            Err(e) => {
+                self.failing_since.get_or_insert(self.now_ns);
+                self.last_failure = kind_of(e);
+            }
+        }
+        r
     }
 
     /// Trips the watchdog whenever `flag` is set (the daemon's node was seen dead).
@@ -152,6 +230,7 @@ impl<B: Backend> Driver<B> {
     pub fn make_safe(&mut self) -> Result<(), BackendError> {
         self.go_safe();
         let r = self.backend.write_safe();
+        let r = self.track(r);
         if let Err(e) = &r {
             self.count(e);
         }
@@ -169,6 +248,8 @@ impl<B: Backend> Driver<B> {
 
     fn count(&mut self, e: &BackendError) -> u32 {
         self.stats.faults += 1;
+        let (kind, detail) = kind_of(e);
+        self.log.note(kind, detail);
         match e {
             BackendError::Timeout { .. } => {
                 self.stats.timeouts += 1;
@@ -189,22 +270,37 @@ impl<B: Backend> Driver<B> {
         }
     }
 
-    // Any failed card operation: count it, report it, outputs safe. The next actuation
-    // from the daemon (which has been told: the sample is missing) may apply outputs
-    // again; a dead card keeps failing and the daemon declares its peer lost.
+    // A failed card operation outside the loop (BEGIN): count it, report it, outputs
+    // safe.
     fn fault(&mut self, e: &BackendError) -> u32 {
         let bits = self.count(e);
         self.sticky |= bits;
         self.go_safe();
-        if self.backend.write_safe().is_err() {
-            self.stats.faults += 1;
+        let r = self.backend.write_safe();
+        if let Err(e) = self.track(r) {
+            self.count(&e);
         }
+        bits
+    }
+
+    // A failed exchange inside the loop: a missed cycle. Counted and reported, and the
+    // outputs hold what the card last confirmed: the daemon, told that the sample is
+    // missing, decides what comes next (hold, its safe value, or the end of the run with
+    // a SAFE frame), and the watchdogs (ours, the board's) cover a daemon that stops.
+    // Going safe here would turn every missed sample into a step to the safe value and
+    // back under "hold".
+    fn miss(&mut self, e: &BackendError) -> u32 {
+        let bits = self.count(e);
+        self.sticky |= bits;
         bits
     }
 
     fn answer(&mut self, kind: u32, seq: u64, now_ns: u64) -> Uplink {
         let ev = self.backend.take_events();
         self.stats.faults += ev.faults;
+        if ev.faults != 0 {
+            self.log.note(FaultKind::CardEvent, ev.status as u64);
+        }
         self.sticky |= ev.status;
         let mut up = Uplink::new(kind, Header::new(seq, now_ns, now_ns));
         up.status = self.sticky;
@@ -243,7 +339,7 @@ impl<B: Backend> Driver<B> {
                 self.backend
                     .sample(&self.card_held[..self.n_card_out], &mut self.card_in[..n])
             });
-        match r {
+        match self.track(r) {
             Ok(stamp) => {
                 self.in_experiment = true;
                 let mut up = self.answer(UPLINK_READY, frame.header.seq, now_ns);
@@ -264,6 +360,7 @@ impl<B: Backend> Driver<B> {
         let seq = frame.header.seq;
         if !self.in_experiment {
             self.stats.faults += 1;
+            self.log.note(FaultKind::DaemonFrame, 0);
             let mut up = self.answer(UPLINK_STATUS, seq, now_ns);
             up.status |= STATUS_DEVICE_FAULT;
             return up;
@@ -272,10 +369,10 @@ impl<B: Backend> Driver<B> {
             self.sticky |= STATUS_SEQUENCE_GAP;
         }
         let n = self.n_card_in;
-        match self
+        let r = self
             .backend
-            .sample(&self.card_held[..self.n_card_out], &mut self.card_in[..n])
-        {
+            .sample(&self.card_held[..self.n_card_out], &mut self.card_in[..n]);
+        match self.track(r) {
             Ok(stamp) => {
                 let mut up = self.answer(UPLINK_SAMPLE, seq, now_ns);
                 up.header.t_ref_ns = stamp.sampled_ns;
@@ -283,7 +380,7 @@ impl<B: Backend> Driver<B> {
                 up
             }
             Err(e) => {
-                let bits = self.fault(&e);
+                let bits = self.miss(&e);
                 let mut up = self.answer(UPLINK_STATUS, seq, now_ns);
                 up.status |= bits;
                 up
@@ -294,10 +391,12 @@ impl<B: Backend> Driver<B> {
     fn actuate(&mut self, frame: &Downlink) {
         if !self.in_experiment {
             self.stats.faults += 1;
+            self.log.note(FaultKind::DaemonFrame, 0);
             self.sticky |= STATUS_FRAME_REFUSED;
             return;
         }
         let req = frame.outputs();
+        let confirmed = self.applied;
         let mut clamped = false;
         self.card_out = self.card_safe;
         for (i, m) in self.settings.outputs.iter().enumerate() {
@@ -313,10 +412,10 @@ impl<B: Backend> Driver<B> {
             self.sticky |= STATUS_OUTPUT_CLAMPED;
         }
         let n = self.n_card_in;
-        match self
+        let r = self
             .backend
-            .cycle(&self.card_out[..self.n_card_out], &mut self.card_in[..n])
-        {
+            .cycle(&self.card_out[..self.n_card_out], &mut self.card_in[..n]);
+        match self.track(r) {
             Ok(_) => {
                 self.card_held = self.card_out;
                 self.outputs_live = true;
@@ -325,7 +424,10 @@ impl<B: Backend> Driver<B> {
                 self.next_actuation = frame.header.seq + 1;
             }
             Err(e) => {
-                self.fault(&e);
+                // What the card holds is the last confirmed output (or, if the command
+                // got through unanswered, this one): report the confirmed one.
+                self.applied = confirmed;
+                self.miss(&e);
                 self.next_actuation = frame.header.seq + 1;
             }
         }
@@ -334,6 +436,7 @@ impl<B: Backend> Driver<B> {
 
 impl<B: Backend> IoHandler for Driver<B> {
     fn handle(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
+        self.now_ns = now_ns;
         self.last_frame_ns = now_ns;
         self.last_seq = frame.header.seq;
         match frame.kind {
@@ -347,7 +450,8 @@ impl<B: Backend> IoHandler for Driver<B> {
                 // The daemon's safe value is its business; ours is the configured one,
                 // which the daemon's must not be able to override.
                 self.go_safe();
-                if let Err(e) = self.backend.write_safe() {
+                let r = self.backend.write_safe();
+                if let Err(e) = self.track(r) {
                     let bits = self.count(&e);
                     self.sticky |= bits;
                 }
@@ -359,13 +463,16 @@ impl<B: Backend> IoHandler for Driver<B> {
 
     fn refused(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
         self.stats.faults += 1;
+        self.log.note(FaultKind::DaemonFrame, 0);
         let mut up = self.answer(UPLINK_STATUS, frame.header.seq, now_ns);
         up.status |= STATUS_FRAME_REFUSED;
         Some(up)
     }
 
     fn idle(&mut self, now_ns: u64) -> Option<Uplink> {
+        self.now_ns = now_ns;
         if !self.outputs_live {
+            self.check_card(now_ns);
             return None;
         }
         let silent = now_ns.saturating_sub(self.last_frame_ns)
@@ -375,19 +482,71 @@ impl<B: Backend> IoHandler for Driver<B> {
             .as_ref()
             .is_some_and(|f| f.load(Ordering::Relaxed));
         if !(silent || dead) {
+            self.check_card(now_ns);
             return None;
         }
         self.stats.watchdog_trips += 1;
         self.stats.faults += 1;
+        self.log
+            .note(FaultKind::Watchdog, u64::from(dead && !silent));
         self.sticky |= STATUS_WATCHDOG_TRIPPED;
         self.go_safe();
-        if let Err(e) = self.backend.write_safe() {
+        let r = self.backend.write_safe();
+        if let Err(e) = self.track(r) {
             let bits = self.count(&e);
             self.sticky |= bits;
         }
         self.in_experiment = false;
         // Unasked, so a daemon that is still there (stalled, not dead) learns why.
         Some(self.answer(UPLINK_STATUS, self.last_seq, now_ns))
+    }
+}
+
+impl<B: Backend> Driver<B> {
+    // Between frames: a failing card is probed while the outputs are safe, and given up
+    // on once it has failed for the configured time.
+    fn check_card(&mut self, now_ns: u64) {
+        let Some(since) = self.failing_since else {
+            return;
+        };
+        if self.gave_up.is_some() {
+            return;
+        }
+        let limit = self.settings.device_dead_after_ms.saturating_mul(1_000_000);
+        if limit != 0 && now_ns.saturating_sub(since) >= limit {
+            self.gave_up = Some(GaveUp {
+                failing_for_ns: now_ns - since,
+                last: self.last_failure.0,
+                detail: self.last_failure.1,
+            });
+            if let Some(stop) = self.stop_on_give_up {
+                stop.store(true, Ordering::SeqCst);
+            }
+            return;
+        }
+        let quiet = now_ns.saturating_sub(self.last_frame_ns) >= PROBE_EVERY_NS;
+        if !self.outputs_live
+            && quiet
+            && now_ns.saturating_sub(self.last_probe_ns) >= PROBE_EVERY_NS
+        {
+            self.last_probe_ns = now_ns;
+            let r = self.backend.write_safe();
+            if let Err(e) = self.track(r) {
+                self.count(&e);
+            }
+        }
+    }
+}
+
+fn kind_of(e: &BackendError) -> (FaultKind, u64) {
+    match e {
+        BackendError::Timeout { budget_us } => (FaultKind::NoReply, *budget_us),
+        BackendError::Protocol(_) | BackendError::Frame(_) => (FaultKind::BadReply, 0),
+        BackendError::Refused { status } => (FaultKind::Refused, *status as u64),
+        BackendError::OutOfRange { channel } => (FaultKind::InputOutOfRange, *channel as u64),
+        BackendError::Device(_) | BackendError::Gone(_) | BackendError::Open { .. } => {
+            (FaultKind::DeviceLost, 0)
+        }
     }
 }
 

@@ -8,13 +8,15 @@ pub mod comedi;
 pub mod config;
 mod driver;
 pub mod emulator;
+pub mod faultlog;
 mod peer;
 pub mod protocol;
 pub mod serial;
 
 pub use backend::{Backend, BackendError, BackendEvents, ChannelCounts, CycleStamp};
 pub use config::{BackendKind, ConfigError, DaqConfig, DEFAULT_DAQ_CONFIG};
-pub use driver::{Driver, DriverSettings, DriverStats};
+pub use driver::{Driver, DriverSettings, DriverStats, GaveUp};
+pub use faultlog::{FaultCounters, FaultKind, FaultLogger};
 pub use peer::DaemonWatch;
 
 /// Most card channels per direction the driver handles.

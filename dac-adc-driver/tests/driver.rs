@@ -22,6 +22,8 @@ struct Fake {
     safe_writes: u32,
     input_v: f64,
     fail_next: Option<BackendError>,
+    // Every operation fails (a dead card).
+    dead: bool,
 }
 
 struct FakeCard(std::rc::Rc<std::cell::RefCell<Fake>>);
@@ -41,12 +43,19 @@ impl Backend for FakeCard {
         if let Some(e) = f.fail_next.take() {
             return Err(e);
         }
+        if f.dead {
+            return Err(BackendError::Timeout { budget_us: 400 });
+        }
         f.written = outputs.to_vec();
         inputs[0] = f.input_v;
         Ok(CycleStamp::default())
     }
     fn write_safe(&mut self) -> Result<(), BackendError> {
-        self.0.borrow_mut().safe_writes += 1;
+        let mut f = self.0.borrow_mut();
+        f.safe_writes += 1;
+        if f.dead {
+            return Err(BackendError::Gone("test: dead card"));
+        }
         Ok(())
     }
 }
@@ -67,6 +76,7 @@ fn settings() -> DriverSettings {
             offset_um: -3.0,
         }],
         watchdog_cycles: 10,
+        device_dead_after_ms: 0,
     }
 }
 
@@ -168,7 +178,7 @@ fn a_dead_daemon_node_trips_the_watchdog_at_once() {
 }
 
 #[test]
-fn a_card_fault_is_answered_counted_and_made_safe() {
+fn a_card_fault_in_the_loop_is_answered_counted_and_the_output_held() {
     let (mut d, state) = fake_driver();
     d.handle(&frame(DOWNLINK_BEGIN, 0, &[0.0]), 0);
     d.handle(&frame(DOWNLINK_ACTUATE, 0, &[2.0]), MS);
@@ -179,14 +189,71 @@ fn a_card_fault_is_answered_counted_and_made_safe() {
     assert_eq!(up.header.seq, 1);
     assert_ne!(up.status & STATUS_DEVICE_FAULT, 0);
     assert_eq!(up.faults, 1);
-    assert_eq!(state.borrow().safe_writes, safe_before + 1);
+    // A missed cycle holds the output: no SAFE command, and the uplink says so. Going
+    // safe on each miss would step the amplifier to the safe value and back ("hold").
+    assert_eq!(state.borrow().safe_writes, safe_before);
+    assert_eq!(up.status & STATUS_OUTPUTS_SAFE, 0, "{:#x}", up.status);
+    assert!(!d.outputs_safe());
+    assert_eq!(up.outputs_applied[0], 2.0);
+    // A failed actuation also holds, and reports the last confirmed output.
+    state.borrow_mut().fail_next = Some(BackendError::Timeout { budget_us: 400 });
+    d.handle(&frame(DOWNLINK_ACTUATE, 1, &[3.0]), 2 * MS);
+    assert!(!d.outputs_safe());
+    assert_eq!(state.borrow().safe_writes, safe_before);
     state.borrow_mut().fail_next = Some(BackendError::OutOfRange { channel: 0 });
     let up = d.handle(&frame(DOWNLINK_SAMPLE, 2, &[]), 3 * MS).unwrap();
     assert_ne!(up.status & STATUS_INPUT_OUT_OF_RANGE, 0);
-    assert_eq!(up.faults, 2);
+    assert_eq!(up.faults, 3);
+    assert_eq!(up.outputs_applied[0], 2.0);
     // The loop goes on: the next actuation applies again.
-    d.handle(&frame(DOWNLINK_ACTUATE, 2, &[2.0]), 3 * MS);
+    d.handle(&frame(DOWNLINK_ACTUATE, 2, &[2.5]), 3 * MS);
     assert!(!d.outputs_safe());
+    assert_eq!(state.borrow().written, vec![2.5 * 0.5 + 0.1]);
+    // The daemon's SAFE (end of the run) is what makes the outputs safe.
+    d.handle(&frame(DOWNLINK_SAFE, 3, &[0.0]), 4 * MS);
+    assert!(d.outputs_safe());
+    assert_eq!(state.borrow().safe_writes, safe_before + 1);
+    let c = d.fault_counters();
+    assert_eq!(c.count(FaultKind::NoReply), 2);
+    assert_eq!(c.count(FaultKind::InputOutOfRange), 1);
+}
+
+#[test]
+fn a_card_dead_for_the_configured_time_makes_the_driver_give_up() {
+    static STOP: AtomicBool = AtomicBool::new(false);
+    let state = std::rc::Rc::new(std::cell::RefCell::new(Fake::default()));
+    let mut s = settings();
+    s.device_dead_after_ms = 1000;
+    let mut d = Driver::new(s, FakeCard(state.clone())).unwrap();
+    d.stop_on_give_up(&STOP);
+    state.borrow_mut().dead = true;
+    // A heartbeat fails: the clock starts.
+    d.handle(&frame(DOWNLINK_SAFE, 1, &[0.0]), 0);
+    let writes = state.borrow().safe_writes;
+    // Idle and quiet: the dead card is probed, and given up on at the configured time.
+    assert!(d.idle(300 * MS).is_none());
+    assert!(state.borrow().safe_writes > writes, "probed while idle");
+    assert!(d.idle(900 * MS).is_none());
+    assert!(d.gave_up().is_none());
+    assert!(!STOP.load(Ordering::Relaxed));
+    assert!(d.idle(1000 * MS).is_none());
+    let g = d.gave_up().expect("gave up");
+    assert!(STOP.load(Ordering::Relaxed));
+    let text = g.to_string();
+    assert!(text.contains("failed for 1.0 s"), "{text}");
+    assert!(text.contains("went away"), "{text}");
+
+    // A card that answers again before the time stops the clock.
+    let state = std::rc::Rc::new(std::cell::RefCell::new(Fake::default()));
+    let mut s = settings();
+    s.device_dead_after_ms = 1000;
+    let mut d = Driver::new(s, FakeCard(state.clone())).unwrap();
+    state.borrow_mut().dead = true;
+    d.handle(&frame(DOWNLINK_SAFE, 1, &[0.0]), 0);
+    state.borrow_mut().dead = false;
+    assert!(d.idle(300 * MS).is_none(), "the probe succeeds");
+    assert!(d.idle(5000 * MS).is_none());
+    assert!(d.gave_up().is_none());
 }
 
 #[test]
