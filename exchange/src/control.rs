@@ -36,18 +36,30 @@ fn factory(
         .max_clients(8)
         .open_or_create()
         .map_err(|e| {
-            let detail = format!("{e:?}");
-            if detail.contains("Incompatible") {
-                ExchangeError::IncompatibleSchema {
-                    service: name.clone(),
-                    detail,
-                }
-            } else {
-                ExchangeError::Service {
-                    service: name.clone(),
-                    detail,
-                }
-            }
+            use crate::endpoint::Refusal;
+            use iceoryx2::service::builder::request_response::{
+                RequestResponseCreateError as C, RequestResponseOpenError as O,
+                RequestResponseOpenOrCreateError as E,
+            };
+            let kind = match e {
+                E::RequestResponseOpenError(
+                    O::IncompatibleRequestType
+                    | O::IncompatibleResponseType
+                    | O::IncompatibleAttributes
+                    | O::IncompatibleMessagingPattern
+                    | O::IncompatibleOverflowBehaviorForRequests
+                    | O::IncompatibleOverflowBehaviorForResponses
+                    | O::IncompatibleBehaviorForFireAndForgetRequests,
+                ) => Refusal::Incompatible,
+                E::RequestResponseOpenError(
+                    O::InsufficientPermissions | O::InternalFailure | O::ServiceInCorruptedState,
+                )
+                | E::RequestResponseCreateError(
+                    C::InsufficientPermissions | C::InternalFailure | C::ServiceInCorruptedState,
+                ) => Refusal::Access,
+                _ => Refusal::Other,
+            };
+            crate::endpoint::refusal(ep.names(), &name, kind, format!("{e:?}"))
         })
 }
 

@@ -1,7 +1,10 @@
 use core::fmt::Debug;
 
+use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 use shm_schema::ServiceNames;
 
@@ -30,12 +33,22 @@ impl Endpoint {
         // iceoryx2 warns about its missing config file on every start; keep its log to
         // errors unless the user asks for more (IOX2_LOG_LEVEL).
         set_log_level_from_env_or(LogLevel::Error);
+        // Before iceoryx2 meets a file another user planted under the rig's names (it
+        // would only say "insufficient permissions").
+        crate::ownership::check_rig_files(&names)?;
         remove_dead_nodes();
         let node = NodeBuilder::new()
             .name(&node_name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| node_err(format!("{e:?}")))?;
+            .map_err(|e| match e {
+                NodeCreationFailure::InsufficientPermissions
+                | NodeCreationFailure::InternalError => {
+                    crate::ownership::permission_denied(&names, None)
+                        .unwrap_or_else(|| node_err(format!("{e:?}")))
+                }
+                NodeCreationFailure::SystemCorrupted => node_err(format!("{e:?}")),
+            })?;
         Ok(Self { node, names })
     }
 
@@ -69,22 +82,61 @@ impl Endpoint {
             .max_publishers(max_publishers)
             .max_subscribers(max_subscribers)
             .open_or_create()
-            .map_err(|e| open_error(service, e))
+            .map_err(|e| open_error(&self.names, service, e))
     }
 }
 
-fn open_error(service: &str, e: PublishSubscribeOpenOrCreateError) -> ExchangeError {
-    let detail = format!("{e:?}");
-    if detail.contains("Incompatible") {
-        ExchangeError::IncompatibleSchema {
+/// What iceoryx2 says when another user's files are in the way (permissions, or a
+/// file it cannot read as a service's).
+pub(crate) enum Refusal {
+    Incompatible,
+    Access,
+    Other,
+}
+
+fn open_error(
+    names: &ServiceNames,
+    service: &str,
+    e: PublishSubscribeOpenOrCreateError,
+) -> ExchangeError {
+    use PublishSubscribeCreateError as C;
+    use PublishSubscribeOpenError as O;
+    use PublishSubscribeOpenOrCreateError as E;
+    let kind = match e {
+        E::PublishSubscribeOpenError(
+            O::IncompatibleTypes | O::IncompatibleMessagingPattern | O::IncompatibleAttributes,
+        ) => Refusal::Incompatible,
+        E::PublishSubscribeOpenError(
+            O::InsufficientPermissions | O::InternalFailure | O::ServiceInCorruptedState,
+        )
+        | E::PublishSubscribeCreateError(
+            C::InsufficientPermissions | C::InternalFailure | C::ServiceInCorruptedState,
+        ) => Refusal::Access,
+        _ => Refusal::Other,
+    };
+    refusal(names, service, kind, format!("{e:?}"))
+}
+
+pub(crate) fn refusal(
+    names: &ServiceNames,
+    service: &str,
+    kind: Refusal,
+    detail: String,
+) -> ExchangeError {
+    match kind {
+        Refusal::Incompatible => ExchangeError::IncompatibleSchema {
             service: service.to_owned(),
             detail,
-        }
-    } else {
-        ExchangeError::Service {
+        },
+        Refusal::Access => crate::ownership::permission_denied(names, Some(service))
+            .unwrap_or_else(|| ExchangeError::Service {
+                service: service.to_owned(),
+                detail,
+            }),
+        Refusal::Other => ExchangeError::Service {
             service: service.to_owned(),
             detail,
-        }
+        },
     }
 }
 

@@ -25,6 +25,42 @@ pub enum ExchangeError {
         /// iceoryx2's error.
         detail: String,
     },
+    /// A file of the rig was created by another user (who can thereby block the rig).
+    #[error(
+        "{path} is owned by user '{owner}' (uid {owner_uid}), not by the rig's user \
+         '{rig_user}' (uid {rig_uid}): another user created a file of the rig's service \
+         {service:?}, and iceoryx2 cannot use it. Remove it (as root) and run the rig's \
+         units with their own /dev/shm and /tmp (see the deploy units)"
+    )]
+    Squatted {
+        /// The file.
+        path: String,
+        /// Its owner's name.
+        owner: String,
+        /// Its owner's uid.
+        owner_uid: u32,
+        /// This process's user, the rig's.
+        rig_user: String,
+        /// Its uid.
+        rig_uid: u32,
+        /// The service the file belongs to.
+        service: String,
+    },
+    /// The rig's files belong to another user.
+    #[error(
+        "permission denied: the rig runs as user '{rig_user}' (uid {rig_uid}), who owns \
+         {path}; this process runs as '{user}'. Run it as the rig's user"
+    )]
+    PermissionDenied {
+        /// The owner of the rig's files.
+        rig_user: String,
+        /// Its uid.
+        rig_uid: u32,
+        /// The file or directory found.
+        path: String,
+        /// This process's user.
+        user: String,
+    },
     /// A service could not be opened or created.
     #[error("cannot open or create service {service:?}: {detail}")]
     Service {

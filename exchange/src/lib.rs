@@ -14,6 +14,7 @@ mod endpoint;
 mod error;
 mod io_handler;
 mod io_link;
+pub mod ownership;
 mod port;
 mod telemetry;
 
