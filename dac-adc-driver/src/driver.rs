@@ -439,26 +439,9 @@ impl<B: Backend> IoHandler for Driver<B> {
         self.now_ns = now_ns;
         self.last_frame_ns = now_ns;
         self.last_seq = frame.header.seq;
-        match frame.kind {
-            DOWNLINK_BEGIN => Some(self.begin(frame, now_ns)),
-            DOWNLINK_SAMPLE => Some(self.sample(frame, now_ns)),
-            DOWNLINK_ACTUATE => {
-                self.actuate(frame);
-                None
-            }
-            DOWNLINK_SAFE => {
-                // The daemon's safe value is its business; ours is the configured one,
-                // which the daemon's must not be able to override.
-                self.go_safe();
-                let r = self.backend.write_safe();
-                if let Err(e) = self.track(r) {
-                    let bits = self.count(&e);
-                    self.sticky |= bits;
-                }
-                Some(self.answer(UPLINK_STATUS, frame.header.seq, now_ns))
-            }
-            _ => None,
-        }
+        let answer = self.handle_frame(frame, now_ns);
+        self.give_up_if_dead(now_ns);
+        answer
     }
 
     fn refused(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
@@ -503,25 +486,58 @@ impl<B: Backend> IoHandler for Driver<B> {
 }
 
 impl<B: Backend> Driver<B> {
-    // Between frames: a failing card is probed while the outputs are safe, and given up
-    // on once it has failed for the configured time.
-    fn check_card(&mut self, now_ns: u64) {
+    fn handle_frame(&mut self, frame: &Downlink, now_ns: u64) -> Option<Uplink> {
+        match frame.kind {
+            DOWNLINK_BEGIN => Some(self.begin(frame, now_ns)),
+            DOWNLINK_SAMPLE => Some(self.sample(frame, now_ns)),
+            DOWNLINK_ACTUATE => {
+                self.actuate(frame);
+                None
+            }
+            DOWNLINK_SAFE => {
+                // The daemon's safe value is its business; ours is the configured one,
+                // which the daemon's must not be able to override.
+                self.go_safe();
+                let r = self.backend.write_safe();
+                if let Err(e) = self.track(r) {
+                    let bits = self.count(&e);
+                    self.sticky |= bits;
+                }
+                Some(self.answer(UPLINK_STATUS, frame.header.seq, now_ns))
+            }
+            _ => None,
+        }
+    }
+
+    // After every frame and between frames: a card that has failed every operation for
+    // the configured time is given up on. Checked after frames too, because a daemon
+    // whose heartbeats come faster than a dead card's budgets leaves no idle moment.
+    fn give_up_if_dead(&mut self, now_ns: u64) {
         let Some(since) = self.failing_since else {
             return;
         };
-        if self.gave_up.is_some() {
+        let limit = self.settings.device_dead_after_ms.saturating_mul(1_000_000);
+        if self.gave_up.is_some() || limit == 0 || now_ns.saturating_sub(since) < limit {
             return;
         }
-        let limit = self.settings.device_dead_after_ms.saturating_mul(1_000_000);
-        if limit != 0 && now_ns.saturating_sub(since) >= limit {
-            self.gave_up = Some(GaveUp {
-                failing_for_ns: now_ns - since,
-                last: self.last_failure.0,
-                detail: self.last_failure.1,
-            });
-            if let Some(stop) = self.stop_on_give_up {
-                stop.store(true, Ordering::SeqCst);
-            }
+        self.gave_up = Some(GaveUp {
+            failing_for_ns: now_ns - since,
+            last: self.last_failure.0,
+            detail: self.last_failure.1,
+        });
+        if let Some(stop) = self.stop_on_give_up {
+            stop.store(true, Ordering::SeqCst);
+        }
+    }
+
+    // Between frames: a failing card is probed while the outputs are safe and the
+    // daemon is quiet, and given up on once it has failed for the configured time.
+    fn check_card(&mut self, now_ns: u64) {
+        if self.failing_since.is_none() {
+            return;
+        }
+        self.give_up_if_dead(now_ns);
+        if self.gave_up.is_some() {
             return;
         }
         let quiet = now_ns.saturating_sub(self.last_frame_ns) >= PROBE_EVERY_NS;
