@@ -9,6 +9,8 @@ use hil_daemon::experiment::Experiment;
 use hil_exchange::{DaemonLink, Endpoint, Loopback};
 use hil_plant_sim::{SimConfig, Simulator};
 
+pub mod fault_matrix;
+
 /// The multi-call `hil` program of this build: this package's `hil-under-test` binary,
 /// which cargo builds beside the test executables whenever this package is tested.
 pub fn hil_binary() -> PathBuf {
