@@ -117,6 +117,14 @@ for u in hil-daemon.service hil-io@.service; do
   fi
   note "$UNITDIR/$u"
 done
+# Clients enter the rig's private /dev/shm and /tmp/iceoryx2 through this wrapper.
+if [ "$DRY" = 1 ]; then
+  echo "+ sed @RIG_USER@ -> $RIG_USER < $here/hil-rig > $DESTDIR$BINDIR/hil-rig"
+else
+  sed "s|@RIG_USER@|$RIG_USER|g" "$here/hil-rig" > "$DESTDIR$BINDIR/hil-rig"
+  chmod 0755 "$DESTDIR$BINDIR/hil-rig"
+fi
+note "$BINDIR/hil-rig"
 # Only one I/O process per rig: each instance conflicts with the other.
 for pair in sim:daq daq:sim; do
   me="${pair%%:*}" other="${pair##*:}"
@@ -186,6 +194,6 @@ cat <<DONE
 install.sh: done$done_note.
 Next (docs/lab-pc.md):
   systemctl enable --now hil-io@sim.service hil-daemon.service
-  sudo -u $RIG_USER $BINDIR/hil status
-  sudo -u $RIG_USER $BINDIR/hil-jitter live
+  sudo $BINDIR/hil-rig $BINDIR/hil status
+  sudo $BINDIR/hil-rig $BINDIR/hil-jitter live
 DONE
