@@ -160,9 +160,6 @@ fn run<B: Backend>(
     )
     .context("writing the safe values at start")?;
     driver.stop_on_give_up(stop);
-    // Before the real-time setup below, which the logging thread must not inherit.
-    let _log = FaultLogger::start(driver.fault_counters(), Duration::from_millis(100))
-        .context("starting the fault-log thread")?;
     if args.cpu.is_some() || args.priority.is_some() {
         hil_rt::apply_current_thread(&hil_rt::RtRequest {
             cpu: args.cpu,
@@ -181,6 +178,12 @@ fn run<B: Backend>(
     if args.no_pacing {
         policy.wake_guard = None;
     }
+    // Started as the peer watch is, after the real-time setup (it drops SCHED_FIFO
+    // itself). Started before it, BEGIN failed reproducibly (board replies later than
+    // the 200 ms budget) with driver and emulator sharing core 0 at SCHED_FIFO; why
+    // was not found.
+    let _log = FaultLogger::start(driver.fault_counters(), Duration::from_millis(100))
+        .context("starting the fault-log thread")?;
     let ep = Endpoint::new(&config.rig, "hil-daq")?;
     let link = IoLink::open_io(&ep)?;
     let _watch = if config.watch_daemon_node {

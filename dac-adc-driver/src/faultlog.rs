@@ -159,14 +159,19 @@ pub struct FaultLogger {
 
 impl FaultLogger {
     /// Starts a thread that checks `counters` every `every` and writes due lines to
-    /// stderr. Start it before the caller takes SCHED_FIFO: a thread inherits the
-    /// policy, and terminal output has no place at real-time priority.
+    /// stderr. The thread drops to SCHED_OTHER first: it inherits the caller's policy,
+    /// and terminal output has no place at real-time priority.
     pub fn start(counters: Arc<FaultCounters>, every: Duration) -> std::io::Result<Self> {
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let handle = std::thread::Builder::new()
             .name("hil-daq-log".into())
             .spawn(move || {
+                let param = libc::sched_param { sched_priority: 0 };
+                // SAFETY: valid pointer to a live sched_param; failure leaves the policy.
+                unsafe {
+                    libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param)
+                };
                 let mut limiter = RateLimiter::new(Duration::from_secs(1));
                 loop {
                     let last = s.load(Ordering::Relaxed);
