@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use hil_exchange::{serve, Endpoint, IoLink, PollPolicy};
+use hil_exchange::{serve, Endpoint, IoLink};
 
 use crate::comedi::{ComediBackend, ComediSettings};
 use crate::serial::{SerialBackend, SerialSettings};
@@ -27,12 +27,17 @@ struct Args {
     /// Serial device; overrides serial.device.
     #[arg(long)]
     device: Option<String>,
-    /// Pin to this core (keep it off the daemon's).
+    /// Pin to this core (keep it off the daemon's); overrides `realtime.cpu`.
     #[arg(long)]
     cpu: Option<usize>,
-    /// SCHED_FIFO priority (below the daemon's), memory locked.
+    /// SCHED_FIFO priority (below the daemon's), memory locked; overrides
+    /// `realtime.priority`.
     #[arg(long)]
     priority: Option<i32>,
+    /// Normal priority whatever the file says (a serial line on a pty, unprivileged
+    /// users).
+    #[arg(long)]
+    no_rt: bool,
     /// Spin through each period instead of sleeping until just before the next deadline.
     #[arg(long)]
     no_pacing: bool,
@@ -160,24 +165,21 @@ fn run<B: Backend>(
     )
     .context("writing the safe values at start")?;
     driver.stop_on_give_up(stop);
-    if args.cpu.is_some() || args.priority.is_some() {
-        hil_rt::apply_current_thread(&hil_rt::RtRequest {
-            cpu: args.cpu,
-            priority: args.priority,
-            lock_memory: args.priority.is_some(),
-            prefault_stack_bytes: if args.priority.is_some() {
-                256 * 1024
-            } else {
-                0
-            },
-            ..Default::default()
-        })
-        .context("real-time setup")?;
+    let mut rt = config.realtime.clone();
+    if args.cpu.is_some() {
+        rt.cpu = args.cpu;
     }
-    let mut policy = PollPolicy::default();
-    if args.no_pacing {
-        policy.wake_guard = None;
+    if args.priority.is_some() {
+        rt.priority = args.priority;
     }
+    if args.no_rt {
+        rt.priority = None;
+    }
+    rt.no_pacing |= args.no_pacing;
+    rt.validate().map_err(anyhow::Error::msg)?;
+    let applied = rt.apply().context("real-time setup")?;
+    let policy = applied.policy;
+    eprintln!("hil-daq: {}", applied.describe());
     // Started as the peer watch is, after the real-time setup (it drops SCHED_FIFO
     // itself). Started before it, BEGIN failed reproducibly (board replies later than
     // the 200 ms budget) with driver and emulator sharing core 0 at SCHED_FIFO; why

@@ -57,6 +57,8 @@ struct Raw {
     output: Vec<RawOutput>,
     #[serde(default)]
     input: Vec<RawInput>,
+    #[serde(default)]
+    realtime: hil_exchange::PeerRealtime,
 }
 
 #[derive(Deserialize)]
@@ -211,6 +213,8 @@ pub struct DaqConfig {
     pub outputs: Vec<OutputMap>,
     /// Card → daemon input i.
     pub inputs: Vec<InputMap>,
+    /// Priority, core and pacing of the process (the systemd unit reads them from here).
+    pub realtime: hil_exchange::PeerRealtime,
 }
 
 impl DaqConfig {
@@ -298,6 +302,9 @@ impl DaqConfig {
                 "watchdog.cycles".into(),
                 "must be at least 1".into(),
             ));
+        }
+        if let Err(e) = raw.realtime.validate() {
+            return Err(bad(0..0, "realtime".into(), e));
         }
         if raw.output.is_empty() || raw.output.len() > shm_schema::MAX_CHANNELS {
             return Err(bad(
@@ -398,6 +405,7 @@ impl DaqConfig {
             watchdog_cycles: cycles,
             watch_daemon_node: raw.watchdog.watch_daemon_node,
             device_dead_after_ms: raw.watchdog.device_dead_after_ms,
+            realtime: raw.realtime,
             outputs,
             inputs,
         })

@@ -13,7 +13,8 @@ use crate::PollPolicy;
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PeerRealtime {
-    /// SCHED_FIFO priority; keep it below the daemon's (80 by default). Absent: SCHED_OTHER.
+    /// SCHED_FIFO priority; keep it below the daemon's (80 by default). 0: normal
+    /// priority (SCHED_OTHER).
     #[serde(default = "default_priority")]
     pub priority: Option<i32>,
     /// Core to pin to; keep it off the daemon's (1 by default). Absent: not pinned.
@@ -64,9 +65,9 @@ impl PeerRealtime {
     /// Checks the values; the message names the key.
     pub fn validate(&self) -> Result<(), String> {
         if let Some(p) = self.priority {
-            if !(1..=98).contains(&p) {
+            if !(0..=98).contains(&p) {
                 return Err(format!(
-                    "realtime.priority must be 1..=98 (below the daemon's), got {p}"
+                    "realtime.priority must be 0 (normal) or 1..=98 (below the daemon's), got {p}"
                 ));
             }
         }
@@ -83,10 +84,11 @@ impl PeerRealtime {
     /// Applies the setup to the calling thread (pin, lock memory, SCHED_FIFO), then
     /// measures the timer for the wake guard unless one is configured.
     pub fn apply(&self) -> Result<PeerRealtimeApplied, hil_rt::RtSetupError> {
-        let fifo = self.priority.is_some();
+        let priority = self.priority.filter(|&p| p > 0);
+        let fifo = priority.is_some();
         let applied = hil_rt::apply_current_thread(&RtRequest {
             cpu: self.cpu,
-            priority: self.priority,
+            priority,
             lock_memory: fifo,
             prefault_stack_bytes: if fifo { 256 * 1024 } else { 0 },
             ..Default::default()

@@ -302,6 +302,8 @@ impl DaqChain {
             .arg("0");
         if fifo {
             cmd.arg("--priority").arg("70");
+        } else {
+            cmd.arg("--no-rt");
         }
         let child = cmd
             .stdin(Stdio::null())
