@@ -50,6 +50,12 @@ struct Args {
     selftest: bool,
 }
 
+/// How often the peer-watch thread lists iceoryx2's nodes. A listing reads every node's
+/// files (measured: 20 % of a core when done every 10 ms, idle), and during a run the
+/// cycle watchdog acts within its few periods anyway; this catches a daemon that dies
+/// while idle.
+const NODE_WATCH_EVERY: Duration = Duration::from_millis(100);
+
 /// Runs the program with `args` (program name first); returns the exit status.
 pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
     match real_main(args) {
@@ -189,7 +195,7 @@ fn run<B: Backend>(
     let ep = Endpoint::new(&config.rig, "hil-daq")?;
     let link = IoLink::open_io(&ep)?;
     let _watch = if config.watch_daemon_node {
-        match DaemonWatch::start(&config.rig, Duration::from_millis(10)) {
+        match DaemonWatch::start(&config.rig, NODE_WATCH_EVERY) {
             Ok(w) => {
                 driver.watch_daemon(w.flag());
                 Some(w)

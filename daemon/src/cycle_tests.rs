@@ -335,14 +335,14 @@ fn plain_sleep_shows_the_timers_lateness() {
 #[test]
 fn a_reply_after_the_budget_is_a_missed_sample_and_hold_keeps_the_output() {
     let clock = VClock::new();
-    // Budget: half of 100 µs. Cycle 5 answers after 80 µs.
+    // Budget: 0.8 of 100 µs. Cycle 5 answers after 90 µs.
     let mut prep = experiment("realtime", 10_000.0, 20, "on_missed_sample = \"hold\"");
     let r = go(
         &mut prep,
         clock.clone(),
         Script::new(&clock, Begin::Ready, |k| {
             if k == 5 {
-                Answer::After(80_000)
+                Answer::After(90_000)
             } else {
                 Answer::After(1_000)
             }

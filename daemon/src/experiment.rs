@@ -240,7 +240,10 @@ fn default_peer_lost_after() -> u32 {
     5
 }
 fn default_reply_fraction() -> f64 {
-    0.5
+    // The reply may come late in the period and still leave time to compute and actuate
+    // before the next deadline; a tighter budget only turns a peer's late wake-up into a
+    // missed sample.
+    0.8
 }
 fn default_lockstep_timeout() -> f64 {
     5000.0

@@ -70,14 +70,14 @@ impl Default for PollPolicy {
 const MIN_PACED_GUARD_NS: u64 = 20_000;
 
 /// The guard [`serve`] sleeps with at `period_ns`, or `None` to spin through the period.
-/// At most half the period, so the process never spins through whole periods (which the
+/// At most three quarters of the period, so the process never spins through whole periods (which the
 /// kernel throttles under SCHED_FIFO); a reply that comes late because the timer did is
 /// a counted missed sample, not a stalled core. Periods too short for any useful sleep
 /// are spun through.
 pub fn paced_guard(guard_ns: Option<u64>, period_ns: u64) -> Option<u64> {
     let guard = guard_ns?;
-    let half = period_ns / 2;
-    (half >= MIN_PACED_GUARD_NS).then(|| guard.clamp(MIN_PACED_GUARD_NS, half))
+    let most = period_ns * 3 / 4;
+    (period_ns / 2 >= MIN_PACED_GUARD_NS).then(|| guard.clamp(MIN_PACED_GUARD_NS, most))
 }
 
 /// Counters of one [`serve`] run.
@@ -186,8 +186,8 @@ mod tests {
     fn the_guard_fits_the_period() {
         // 1 kHz: the measured guard as it is.
         assert_eq!(paced_guard(Some(80_000), 1_000_000), Some(80_000));
-        // 10 kHz: never more than half the period.
-        assert_eq!(paced_guard(Some(138_000), 100_000), Some(50_000));
+        // 10 kHz: never more than three quarters of the period.
+        assert_eq!(paced_guard(Some(138_000), 100_000), Some(75_000));
         // A guard below the floor is raised to it.
         assert_eq!(paced_guard(Some(5_000), 100_000), Some(20_000));
         // 50 kHz: too short to sleep in; spin.
