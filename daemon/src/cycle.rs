@@ -206,6 +206,8 @@ impl CycleClock for Monotonic {
 
 /// How long the I/O process has to answer BEGIN.
 pub const BEGIN_TIMEOUT_NS: u64 = 2_000_000_000;
+/// BEGIN is repeated this often until it is answered.
+const BEGIN_REPEAT_NS: u64 = 100_000_000;
 
 /// Runs one experiment over `port`. Returns when all cycles ran, on a stop request (via
 /// `ctl.stop` or `shutdown`), or on a fault; in every case the last frame sent puts the
@@ -360,7 +362,17 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             .send(&begin)
             .map_err(|e| EndReason::Transport(e.to_string()))?;
         let t0 = self.clock.now();
+        let mut last_begin = t0;
         loop {
+            // An I/O process that is still starting (its timer calibration takes 0.3 s)
+            // has no subscriber yet and never sees a frame sent before it: say BEGIN again.
+            let now = self.clock.now();
+            if now.saturating_sub(last_begin) > BEGIN_REPEAT_NS {
+                last_begin = now;
+                self.port
+                    .send(&begin)
+                    .map_err(|e| EndReason::Transport(e.to_string()))?;
+            }
             match self.port.try_recv() {
                 Ok(Some(up)) if up.validate().is_ok() && up.header.seq == self.begin_seq => {
                     self.out.io_status_seen |= up.status;

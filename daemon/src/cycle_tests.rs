@@ -609,6 +609,9 @@ fn no_answer_to_begin_is_no_peer() {
     };
     assert!(why.contains("within 2 s"), "{why}");
     assert_eq!(r.out.cycles_done, 0);
+    // Repeated for a peer that starts late, about every 100 ms.
+    let begins = r.port.sent_kinds(DOWNLINK_BEGIN).len();
+    assert!((19..=21).contains(&begins), "{begins} BEGIN frames in 2 s");
     assert!(r.port.sent_kinds(DOWNLINK_SAMPLE).is_empty());
 }
 

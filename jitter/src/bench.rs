@@ -343,6 +343,7 @@ struct Bench<'a> {
     rig_base: String,
     runs: usize,
     report: BenchReport,
+    cyclictest_late_pct: Option<f64>,
 }
 
 /// The percentiles of `metric` in a daemon summary.
@@ -453,6 +454,15 @@ progress_s = 0.0
         Ok(summary)
     }
 
+    /// cyclictest's share of wake-ups at least one 100 µs period late, %: what the timer
+    /// alone would make overruns of a 10 kHz loop that slept to its deadlines.
+    fn late_by_a_period(run: &hil_rt::cyclictest::CyclictestRun) -> Option<f64> {
+        let t = run.histogram.threads.first()?;
+        let late: u64 = t.buckets.iter().skip(100).sum::<u64>() + t.overflows;
+        let all = t.buckets.iter().sum::<u64>() + t.overflows;
+        (all > 0).then(|| 100.0 * late as f64 / all as f64)
+    }
+
     fn cyclictest(&mut self) -> Option<Percentiles> {
         if !hil_rt::cyclictest::available(&self.opts.cyclictest) {
             self.report.skipped.push(format!(
@@ -481,6 +491,7 @@ progress_s = 0.0
                 self.report
                     .distributions
                     .push(("cyclictest 10 kHz".into(), p));
+                self.cyclictest_late_pct = Self::late_by_a_period(&run);
                 Some(p)
             }
             Err(e) => {
@@ -717,6 +728,7 @@ pub fn run(opts: &BenchOptions, stop: &'static AtomicBool) -> Result<BenchReport
         stop,
         rig_base: format!("bench-{}", std::process::id()),
         runs: 0,
+        cyclictest_late_pct: None,
         report: BenchReport {
             started_utc: utc_now(),
             command: opts.command.clone(),
@@ -810,6 +822,19 @@ pub fn run(opts: &BenchOptions, stop: &'static AtomicBool) -> Result<BenchReport
                 Some(("≤ 1.5× raw iceoryx2", 1.5)),
                 &note,
             ));
+        }
+        if rate == 10_000.0 {
+            if let Some(late) = b.cyclictest_late_pct {
+                let overrun_pct = 100.0 * s["overruns"].as_f64().unwrap_or(0.0) / cycles;
+                b.row(ratio_row(
+                    "10 kHz overruns (deadline passed by a whole period)",
+                    overrun_pct,
+                    "%",
+                    Some(("cyclictest wake-ups ≥ 100 µs late", late)),
+                    None,
+                    "what the machine's own pauses cost any 10 kHz loop",
+                ));
+            }
         }
         let target = match rate as u64 {
             10_000 => Some(("< 0.1 %", lost_pct < 0.1)),
