@@ -2,6 +2,7 @@
 //! controllers; [`crate::spec`] lists them as variants. Defaults are the paper's values
 //! where it prints them.
 
+use crate::spec::OutputLimits;
 use serde::{Deserialize, Serialize};
 
 use super::dvsc::DvscParams;
@@ -111,24 +112,16 @@ pub struct HwangForwardSpec {
     /// (default 20; the paper prints no value).
     #[serde(default = "n_rho")]
     pub n_rho: u32,
-    /// Lower output limit, µm.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub output_min: Option<f64>,
-    /// Upper output limit, µm.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub output_max: Option<f64>,
-    /// Largest output change per second.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slew_limit: Option<f64>,
+    /// Output limits: `output_min`, `output_max`, `slew_limit`.
+    #[serde(flatten)]
+    pub limits: OutputLimits,
 }
 
 impl Default for HwangForwardSpec {
     fn default() -> Self {
         Self {
             n_rho: n_rho(),
-            output_min: None,
-            output_max: None,
-            slew_limit: None,
+            limits: OutputLimits::NONE,
         }
     }
 }
@@ -152,15 +145,9 @@ pub struct IvscSpec {
     /// Boundary layer `λ_i` of (51) (default 0.1).
     #[serde(default = "lambda")]
     pub lambda: f64,
-    /// Lower output limit, µm.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub output_min: Option<f64>,
-    /// Upper output limit, µm.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub output_max: Option<f64>,
-    /// Largest output change per second.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slew_limit: Option<f64>,
+    /// Output limits: `output_min`, `output_max`, `slew_limit`.
+    #[serde(flatten)]
+    pub limits: OutputLimits,
 }
 
 impl Default for IvscSpec {
@@ -171,9 +158,7 @@ impl Default for IvscSpec {
             beta: beta(),
             k_max: k_max(),
             lambda: lambda(),
-            output_min: None,
-            output_max: None,
-            slew_limit: None,
+            limits: OutputLimits::NONE,
         }
     }
 }
@@ -189,7 +174,7 @@ fn limited<C: Controller + 'static>(c: C, limits: Limits) -> Box<dyn Controller>
 impl HwangForwardSpec {
     /// Builds the controller (`ts` must be 0.8 ms).
     pub fn build(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
-        let limits = Limits::new(self.output_min, self.output_max, self.slew_limit)?;
+        let limits = self.limits.build()?;
         let c = HwangForward::new(
             ModelParams::appendix_b(),
             ForwardParams::new(self.n_rho)?,
@@ -207,7 +192,7 @@ impl IvscSpec {
 
     /// Builds the controller (`ts` must be 0.8 ms).
     pub fn build(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
-        let limits = Limits::new(self.output_min, self.output_max, self.slew_limit)?;
+        let limits = self.limits.build()?;
         let c = Ivsc::new(
             ModelParams::appendix_b(),
             ForwardParams::new(self.n_rho)?,
