@@ -326,7 +326,7 @@ fn rows(runs: &[Run]) -> Vec<Row> {
         .map(|r| {
             let s = &r.summary;
             let t = &s.tracking;
-            let p999 = |p: &hil_rt::Percentiles| {
+            let p999 = |p: &hil_latency::Percentiles| {
                 if p.count == 0 {
                     "–".to_owned()
                 } else {

@@ -2,7 +2,7 @@
 use std::io::Write;
 use std::path::Path;
 
-use hil_rt::{LatencyHistogram, Percentiles};
+use hil_latency::{LatencyHistogram, Percentiles};
 use serde::{Deserialize, Serialize};
 
 /// One histogram per measured interval. Recording never allocates.

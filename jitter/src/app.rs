@@ -330,7 +330,7 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
             cyclictest,
             output_dir,
         } => {
-            if !hil_rt::cyclictest::available(&cyclictest) {
+            if !hil_latency::cyclictest::available(&cyclictest) {
                 bail!("{cyclictest} not found: install rt-tests (Debian package rt-tests)");
             }
             let dir = output_dir.unwrap_or_else(|| {

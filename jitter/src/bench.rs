@@ -14,8 +14,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use hil_latency::Percentiles;
 use hil_rt::setup::{RtThrottle, ThrottleOff};
-use hil_rt::Percentiles;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
@@ -456,7 +456,7 @@ progress_s = 0.0
 
     /// cyclictest's share of wake-ups at least one 100 µs period late, %: what the timer
     /// alone would make overruns of a 10 kHz loop that slept to its deadlines.
-    fn late_by_a_period(run: &hil_rt::cyclictest::CyclictestRun) -> Option<f64> {
+    fn late_by_a_period(run: &hil_latency::cyclictest::CyclictestRun) -> Option<f64> {
         let t = run.histogram.threads.first()?;
         let late: u64 = t.buckets.iter().skip(100).sum::<u64>() + t.overflows;
         let all = t.buckets.iter().sum::<u64>() + t.overflows;
@@ -464,7 +464,7 @@ progress_s = 0.0
     }
 
     fn cyclictest(&mut self) -> Option<Percentiles> {
-        if !hil_rt::cyclictest::available(&self.opts.cyclictest) {
+        if !hil_latency::cyclictest::available(&self.opts.cyclictest) {
             self.report.skipped.push(format!(
                 "cyclictest: {} is not installed (Debian package rt-tests)",
                 self.opts.cyclictest
@@ -472,7 +472,7 @@ progress_s = 0.0
             return None;
         }
         let secs = self.secs(60.0).round().max(1.0) as u64;
-        let cfg = hil_rt::cyclictest::CyclictestConfig {
+        let cfg = hil_latency::cyclictest::CyclictestConfig {
             binary: self.opts.cyclictest.clone(),
             priority: Some(self.opts.priority),
             cpu: Some(self.opts.cpu),
@@ -484,7 +484,7 @@ progress_s = 0.0
             extra_args: Vec::new(),
         };
         eprintln!("hil-jitter bench: cyclictest {}", cfg.args().join(" "));
-        match hil_rt::cyclictest::run(&cfg) {
+        match hil_latency::cyclictest::run(&cfg) {
             Ok(run) => {
                 let _ = std::fs::write(self.opts.out.join("cyclictest-100us.txt"), &run.stdout);
                 let p = run.percentiles;

@@ -6,8 +6,8 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, Result};
-use hil_rt::cyclictest::{self, CyclictestConfig, CyclictestRun};
-use hil_rt::Percentiles;
+use hil_latency::cyclictest::{self, CyclictestConfig, CyclictestRun};
+use hil_latency::Percentiles;
 
 use crate::report::side_by_side;
 use crate::timer::{self, TimerOptions, TimerRun};

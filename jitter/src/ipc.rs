@@ -13,9 +13,8 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use hil_exchange::{serve, DaemonLink, Endpoint, IoHandler, IoLink, PollPolicy};
-use hil_rt::{
-    apply_current_thread, monotonic_ns, sleep_until, LatencyHistogram, PeriodicClock, RtRequest,
-};
+use hil_latency::LatencyHistogram;
+use hil_rt::{apply_current_thread, monotonic_ns, sleep_until, PeriodicClock, RtRequest};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;

@@ -3,7 +3,7 @@
 //! publishes without waiting for subscribers, so a slow or stopped live view loses
 //! records (counted) but never delays a cycle.
 
-use hil_rt::LatencyHistogram;
+use hil_latency::LatencyHistogram;
 use shm_schema::{Telemetry, TELEMETRY_SAFE};
 
 /// Largest latency tracked per window: a cycle 1 s late is off the scale anyway.

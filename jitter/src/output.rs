@@ -4,7 +4,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use hil_rt::LatencyHistogram;
+use hil_latency::LatencyHistogram;
 
 /// Buckets for the cyclictest layout: up to the largest sample, as the daemon does, so a
 /// plot stops where the data stops.

@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
+use hil_latency::Percentiles;
 use hil_plot::{Axis, Chart, PlotError, Series};
-use hil_rt::Percentiles;
 
 use crate::report::Dist;
 
@@ -152,7 +152,7 @@ fn summary_points(p: &Percentiles) -> (Vec<f64>, Vec<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hil_rt::LatencyHistogram;
+    use hil_latency::LatencyHistogram;
 
     fn dist(label: &str, scale: u64, with_hist: bool) -> Dist {
         let mut h = LatencyHistogram::new();

@@ -8,8 +8,8 @@
 
 use std::path::{Path, PathBuf};
 
-use hil_rt::hist::{parse_cyclictest, parse_hgrm, CyclictestThread, HistError};
-use hil_rt::{LatencyHistogram, Percentiles};
+use hil_latency::{parse_cyclictest, parse_hgrm, CyclictestThread, HistError};
+use hil_latency::{LatencyHistogram, Percentiles};
 
 /// One distribution to report.
 #[derive(Debug, Clone)]

@@ -10,9 +10,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
+use hil_latency::LatencyHistogram;
 use hil_rt::setup::{hold_cpu_latency, CpuLatencyGuard};
 use hil_rt::wakeup::{measure_wakeups, WakeupConfig};
-use hil_rt::{apply_current_thread, monotonic_ns, LatencyHistogram, RtApplied, RtRequest};
+use hil_rt::{apply_current_thread, monotonic_ns, RtApplied, RtRequest};
 use serde::{Deserialize, Serialize};
 
 /// Wall time of one chunk of `measure_wakeups`: short enough for a prompt Ctrl-C and a
@@ -102,7 +103,7 @@ pub struct TimerRecord {
     /// Options of the run.
     pub options: TimerOptions,
     /// Summary in ns.
-    pub percentiles: hil_rt::Percentiles,
+    pub percentiles: hil_latency::Percentiles,
     /// Deadlines skipped.
     pub missed_deadlines: u64,
     /// Partial results (Ctrl-C).

@@ -112,7 +112,7 @@ fn ipc_round_trips_both_ways() {
     );
     for mode in ["busy", "event"] {
         let text = std::fs::read_to_string(dir.join(format!("ipc-{mode}.hgrm"))).unwrap();
-        let d = hil_rt::hist::parse_hgrm(&text, 1000.0).unwrap();
+        let d = hil_latency::parse_hgrm(&text, 1000.0).unwrap();
         // Every request is either answered (recorded) or counted lost, never neither.
         let line = table
             .lines()

@@ -11,9 +11,9 @@
 use serde::{Deserialize, Serialize};
 
 use crate::clock::{monotonic_ns, sleep_until};
-use crate::hist::LatencyHistogram;
 use crate::setup::RtThrottle;
 use crate::wakeup::{measure_wakeups, WakeupConfig};
+use hil_latency::LatencyHistogram;
 
 /// What the configuration asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::clock::{monotonic_ns, sleep_until, sleep_until_spin, PeriodicClock};
-use crate::hist::LatencyHistogram;
+use hil_latency::LatencyHistogram;
 
 /// What to measure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -1,6 +1,7 @@
 //! The cycle-side primitives do not allocate, counted by the real global allocator.
 
-use hil_rt::{clock, LatencyHistogram, PeriodicClock};
+use hil_latency::LatencyHistogram;
+use hil_rt::{clock, PeriodicClock};
 use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]

@@ -7,7 +7,7 @@ use std::process::Command;
 
 use serde::{Deserialize, Serialize};
 
-use crate::hist::{parse_cyclictest, CyclictestHistogram, HistError, Percentiles};
+use crate::{parse_cyclictest, CyclictestHistogram, HistError, Percentiles};
 
 /// How to run cyclictest (one measurement thread).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -7,10 +7,10 @@
 
 use std::fs::File;
 
-use hil_rt::cyclictest::{self, CyclictestConfig};
+use hil_latency::cyclictest::{self, CyclictestConfig};
+use hil_latency::LatencyHistogram;
 use hil_rt::setup::{apply_current_thread, hold_cpu_latency, probe, rt_throttle, RtRequest};
 use hil_rt::wakeup::{measure_wakeups, WakeupConfig};
-use hil_rt::LatencyHistogram;
 
 fn main() {
     let mut cycles = 2000u64;

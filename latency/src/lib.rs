@@ -1,7 +1,13 @@
-//! Latency histograms in nanoseconds, their summary, and the two text formats we exchange:
-//! HdrHistogram's percentile distribution (`.hgrm`) and cyclictest's `-h` histogram.
+//! Latency histograms in nanoseconds, their summary, the two text formats we exchange
+//! (HdrHistogram's percentile distribution, `.hgrm`, and cyclictest's `-h` histogram), and
+//! a runner for cyclictest, the anchor every timing figure is compared with.
+//!
+//! [`LatencyHistogram::record`] runs inside real-time cycles: it never allocates, locks or
+//! does I/O. Everything else here (writers, parsers, [`cyclictest`]) is setup-side.
+#![deny(missing_docs)]
 
 mod cyclic;
+pub mod cyclictest;
 mod hgrm;
 
 pub use cyclic::{parse_cyclictest, CyclictestHistogram, CyclictestThread};

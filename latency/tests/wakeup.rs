@@ -2,10 +2,10 @@
 //! cyclictest on the same core and priority. Prints percentiles; asserts only counts and
 //! non-negativity (the machine is shared: no wall-clock upper bounds).
 
-use hil_rt::cyclictest::{self, CyclictestConfig};
+use hil_latency::cyclictest::{self, CyclictestConfig};
+use hil_latency::LatencyHistogram;
 use hil_rt::setup::{allowed_cpus, apply_current_thread, probe, set_timer_slack_ns, RtRequest};
 use hil_rt::wakeup::{measure_wakeups, WakeupConfig};
-use hil_rt::LatencyHistogram;
 
 const PERIOD_NS: u64 = 1_000_000;
 const CYCLES: u64 = 2000;
