@@ -3,6 +3,8 @@
 //! (daemon + simulated plant as child processes) with the built-in default experiment.
 //! The program lives in this library so the cross-process tests can build it as a
 //! binary of their own package (cargo builds only the tested package's binaries).
+#![deny(missing_docs)]
+
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};

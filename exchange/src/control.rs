@@ -1,3 +1,5 @@
+//! The control service: request–response between `hil` clients and the daemon (load, start,
+//! stop, status, shutdown), at most [`MAX_CONTROL_CLIENTS`] at once. Never on the cycle's path.
 use core::time::Duration;
 use std::time::Instant;
 

@@ -1,3 +1,4 @@
+//! The daemon's end of the per-cycle exchange: it publishes downlinks and polls uplinks.
 use shm_schema::{Downlink, Uplink};
 
 use crate::duplex::Duplex;

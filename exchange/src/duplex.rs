@@ -1,3 +1,4 @@
+//! A publisher and a subscriber opened together, the building block of both exchange ends.
 use core::fmt::Debug;
 
 use iceoryx2::port::publisher::Publisher;

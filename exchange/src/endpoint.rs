@@ -1,3 +1,5 @@
+//! One iceoryx2 node per process, with the rig's service names and the checks that the
+//! segments belong to this rig's user.
 use core::fmt::Debug;
 
 use iceoryx2::node::NodeCreationFailure;

@@ -1,3 +1,4 @@
+//! The exchange's error kinds, each naming the service concerned.
 /// What can go wrong on the iceoryx2 side, with the service concerned.
 #[derive(Debug, thiserror::Error)]
 pub enum ExchangeError {

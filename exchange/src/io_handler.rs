@@ -1,3 +1,5 @@
+//! The I/O process's side of a cycle: [`IoHandler`] answers frames; [`serve`] polls for them,
+//! paced to the deadlines the frames announce, and sleeps when the daemon is idle.
 use core::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 

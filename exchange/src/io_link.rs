@@ -1,3 +1,4 @@
+//! The I/O process's end of the per-cycle exchange: it polls downlinks and publishes uplinks.
 use shm_schema::{Downlink, Uplink};
 
 use crate::duplex::Duplex;

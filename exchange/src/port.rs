@@ -1,3 +1,4 @@
+//! [`DaemonPort`]: what the cycle needs from the exchange, so tests can script the peer.
 use shm_schema::{Downlink, Uplink};
 
 use crate::{DaemonLink, ExchangeError, IoHandler};

@@ -1,3 +1,5 @@
+//! Telemetry out of the daemon: batches of per-cycle records on a publish-subscribe service
+//! that recorders and live viewers subscribe to, like any other client.
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
