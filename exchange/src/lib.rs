@@ -7,6 +7,7 @@
 //! loan across a cycle.
 #![deny(missing_docs)]
 
+mod config_error;
 mod control;
 mod daemon_link;
 mod duplex;
@@ -20,6 +21,7 @@ mod port;
 mod telemetry;
 mod telemetry_ring;
 
+pub use config_error::ConfigError;
 pub use control::{ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
 pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;

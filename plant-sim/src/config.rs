@@ -58,60 +58,46 @@ fn neg_big() -> f64 {
     -1e6
 }
 
-/// A configuration file that cannot be used.
-#[derive(Debug, thiserror::Error)]
-pub enum SimConfigError {
-    /// TOML syntax or an unknown/mistyped key; the message names key and line.
-    #[error("{origin}: {detail}")]
-    Parse {
-        /// File name or `built-in default`.
-        origin: String,
-        /// toml's message, with line and column.
-        detail: String,
-    },
-    /// A value out of range.
-    #[error("{origin}: {detail}")]
-    Invalid {
-        /// File name.
-        origin: String,
-        /// What is wrong.
-        detail: String,
-    },
-}
+pub use hil_exchange::ConfigError;
 
 impl SimConfig {
     /// Parses and validates `text`; `origin` names it in errors.
-    pub fn parse(text: &str, origin: &str) -> Result<Self, SimConfigError> {
-        let cfg: SimConfig = toml::from_str(text).map_err(|e| SimConfigError::Parse {
-            origin: origin.to_owned(),
-            detail: e.to_string(),
-        })?;
-        let invalid = |detail: String| SimConfigError::Invalid {
-            origin: origin.to_owned(),
-            detail,
-        };
-        shm_schema::ServiceNames::new(&cfg.rig).map_err(|e| invalid(format!("rig: {e}")))?;
-        cfg.realtime.validate().map_err(invalid)?;
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
+        let invalid = |key: &str, detail: String| ConfigError::invalid(origin, key, detail);
+        shm_schema::ServiceNames::new(&cfg.rig).map_err(|e| invalid("rig", e.to_string()))?;
+        cfg.realtime
+            .validate()
+            .map_err(|e| invalid("realtime", e))?;
         let io = &cfg.io;
         if !(io.output_min.is_finite()
             && io.output_max.is_finite()
             && io.output_min < io.output_max)
         {
-            return Err(invalid(format!(
-                "io.output_min ({}) must be below io.output_max ({})",
-                io.output_min, io.output_max
-            )));
+            return Err(invalid(
+                "io.output_min",
+                format!(
+                    "{} must be below io.output_max ({})",
+                    io.output_min, io.output_max
+                ),
+            ));
         }
         if !(io.output_min..=io.output_max).contains(&io.safe_output) {
-            return Err(invalid(format!(
-                "io.safe_output ({}) must lie in [io.output_min, io.output_max]",
-                io.safe_output
-            )));
+            return Err(invalid(
+                "io.safe_output",
+                format!(
+                    "{} must lie in [io.output_min, io.output_max]",
+                    io.safe_output
+                ),
+            ));
         }
         // Build once at a typical rate (or the only one a discrete-time model has) so a
         // bad plant is reported at start, not at the first experiment.
         let ts = cfg.plant.native_sample_period().unwrap_or(1e-4);
-        cfg.plant.build(ts).map_err(|e| invalid(e.to_string()))?;
+        cfg.plant.build(ts).map_err(|e| ConfigError::Read {
+            origin: origin.to_owned(),
+            detail: e.to_string(),
+        })?;
         Ok(cfg)
     }
 }

@@ -55,7 +55,7 @@ pub enum ReproduceError {
         /// The case.
         case: String,
         /// What is wrong with it.
-        source: hil_plant_sim::SimConfigError,
+        source: hil_plant_sim::ConfigError,
     },
     /// A case's run did not complete.
     #[error("{case}: run ended with {end:?}")]

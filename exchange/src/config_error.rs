@@ -1,0 +1,99 @@
+//! One error type for every file a rig reads: the daemon's, the simulator's and the
+//! driver's configuration, and experiment files. Each message names the file and the key,
+//! and the line where it is known.
+use core::fmt::Display;
+
+/// A configuration or experiment file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// TOML syntax, an unknown key or a mistyped value; toml's message carries the line,
+    /// the column and the key.
+    #[error("{origin}: {detail}")]
+    Parse {
+        /// File name or `built-in default`.
+        origin: String,
+        /// The parser's message.
+        detail: String,
+    },
+    /// The file could not be read, or is not one the program would accept.
+    #[error("{origin}: {detail}")]
+    Read {
+        /// File name.
+        origin: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A value outside its range.
+    #[error("{origin}{}: {key}: {detail}", at_line(*line))]
+    Invalid {
+        /// File name.
+        origin: String,
+        /// 1-based line of the value; 0 when not known (an absent key, a whole table).
+        line: usize,
+        /// Dotted key.
+        key: String,
+        /// What is wrong, with the value.
+        detail: String,
+    },
+}
+
+fn at_line(line: usize) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(":{line}")
+    }
+}
+
+impl ConfigError {
+    /// The parser refused `origin`.
+    pub fn parse(origin: &str, detail: impl Display) -> Self {
+        Self::Parse {
+            origin: origin.to_owned(),
+            detail: detail.to_string().trim_end().to_owned(),
+        }
+    }
+
+    /// `key` in `origin` has a value that cannot be used; its line is not known.
+    pub fn invalid(origin: &str, key: &str, detail: impl Into<String>) -> Self {
+        Self::invalid_at(origin, 0, key, detail)
+    }
+
+    /// `key` on `line` of `origin` has a value that cannot be used.
+    pub fn invalid_at(origin: &str, line: usize, key: &str, detail: impl Into<String>) -> Self {
+        Self::Invalid {
+            origin: origin.to_owned(),
+            line,
+            key: key.to_owned(),
+            detail: detail.into(),
+        }
+    }
+
+    /// The dotted key of an [`ConfigError::Invalid`], for tests and for tools that point at it.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            Self::Invalid { key, .. } => Some(key),
+            _ => None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn messages_name_file_line_and_key() {
+        let e =
+            ConfigError::invalid_at("daq.toml", 12, "output[0].safe", "200 is outside [-10, 10]");
+        assert_eq!(
+            e.to_string(),
+            "daq.toml:12: output[0].safe: 200 is outside [-10, 10]"
+        );
+        let e = ConfigError::invalid("sim.toml", "io.safe_output", "must be finite");
+        assert_eq!(e.to_string(), "sim.toml: io.safe_output: must be finite");
+        assert_eq!(e.key(), Some("io.safe_output"));
+        let e = ConfigError::parse("x.toml", "TOML parse error at line 3\n");
+        assert_eq!(e.to_string(), "x.toml: TOML parse error at line 3");
+    }
+}
