@@ -3,35 +3,17 @@
 use serde::Deserialize;
 use toml::Spanned;
 
+use shm_schema::{
+    unit_from_symbol, ChannelInfo, ChannelMap, ROLE_DRIVE, ROLE_MONITOR, ROLE_POSITION,
+    ROLE_VELOCITY, UNIT_MICROMETRE, UNIT_MICROMETRE_PER_S, UNIT_NONE, UNIT_VOLT,
+};
+
 use crate::protocol::MAX_WIRE_CHANNELS;
 
 /// The built-in default configuration.
 pub const DEFAULT_DAQ_CONFIG: &str = include_str!("../default-daq.toml");
 
-/// A configuration that cannot be used.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// TOML syntax, an unknown key or a wrong type; toml's message names key and line.
-    #[error("{origin}: {detail}")]
-    Parse {
-        /// File name or `built-in default`.
-        origin: String,
-        /// What toml said.
-        detail: String,
-    },
-    /// A value out of range.
-    #[error("{origin}:{line}: {key}: {detail}")]
-    Invalid {
-        /// File name.
-        origin: String,
-        /// 1-based line of the value (0 when the key is absent).
-        line: usize,
-        /// Dotted key.
-        key: String,
-        /// What is wrong.
-        detail: String,
-    },
-}
+pub use hil_exchange::ConfigError;
 
 /// Which card type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -95,6 +77,12 @@ struct RawOutput {
     min: Spanned<f64>,
     max: Spanned<f64>,
     safe: Spanned<f64>,
+    /// The daemon-side unit of the output (`V` by default; `um` for a stage driven in
+    /// position units).
+    #[serde(default)]
+    unit: Option<Spanned<String>>,
+    #[serde(default)]
+    name: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -104,6 +92,12 @@ struct RawInput {
     um_per_volt: Spanned<f64>,
     #[serde(default)]
     offset_um: f64,
+    /// `position`, `velocity` or `monitor`; the first input is the position by default,
+    /// the others monitors (recorded, never fed to a controller).
+    #[serde(default)]
+    role: Option<Spanned<String>>,
+    #[serde(default)]
+    name: Option<String>,
 }
 
 impl Default for RawWatchdog {
@@ -165,6 +159,8 @@ pub struct OutputMap {
     pub max: f64,
     /// Safe value, daemon units.
     pub safe: f64,
+    /// What the daemon is told this output is.
+    pub info: ChannelInfo,
 }
 
 impl OutputMap {
@@ -183,6 +179,8 @@ pub struct InputMap {
     pub um_per_volt: f64,
     /// µm at 0 V.
     pub offset_um: f64,
+    /// What the daemon is told this input is.
+    pub info: ChannelInfo,
 }
 
 impl InputMap {
@@ -241,10 +239,7 @@ impl DaqConfig {
 
     /// Parses and validates `text`; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let raw: Raw = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            origin: origin.to_owned(),
-            detail: e.to_string(),
-        })?;
+        let raw: Raw = toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
         let line = |span: core::ops::Range<usize>| {
             if span.is_empty() && span.start == 0 {
                 0
@@ -252,13 +247,9 @@ impl DaqConfig {
                 text[..span.start.min(text.len())].matches('\n').count() + 1
             }
         };
-        let bad =
-            |span: core::ops::Range<usize>, key: String, detail: String| ConfigError::Invalid {
-                origin: origin.to_owned(),
-                line: line(span),
-                key,
-                detail,
-            };
+        let bad = |span: core::ops::Range<usize>, key: String, detail: String| {
+            ConfigError::invalid_at(origin, line(span), &key, detail)
+        };
         shm_schema::ServiceNames::new(raw.rig.get_ref())
             .map_err(|e| bad(raw.rig.span(), "rig".into(), e.to_string()))?;
         let serial = match (raw.backend, raw.serial) {
@@ -362,6 +353,17 @@ impl DaqConfig {
                     "must be finite".into(),
                 ));
             }
+            let unit = match &o.unit {
+                None => UNIT_VOLT,
+                Some(u) => unit_from_symbol(u.get_ref()).ok_or_else(|| {
+                    bad(
+                        u.span(),
+                        key("unit"),
+                        format!("{:?}: not a unit; use V, um or m", u.get_ref()),
+                    )
+                })?,
+            };
+            let name = o.name.clone().unwrap_or_else(|| format!("ao{ch}"));
             outputs.push(OutputMap {
                 channel: ch,
                 volts_per_unit: g,
@@ -369,6 +371,7 @@ impl DaqConfig {
                 min,
                 max,
                 safe,
+                info: ChannelInfo::new(ROLE_DRIVE, unit, &name),
             });
         }
         let mut inputs = Vec::new();
@@ -391,11 +394,41 @@ impl DaqConfig {
                     "gain must be finite and non-zero, offset finite".into(),
                 ));
             }
+            let (role, unit) = match m.role.as_ref().map(|r| (r.get_ref().as_str(), r.span())) {
+                None if i == 0 => (ROLE_POSITION, UNIT_MICROMETRE),
+                None => (ROLE_MONITOR, UNIT_NONE),
+                Some(("position", _)) => (ROLE_POSITION, UNIT_MICROMETRE),
+                Some(("velocity", _)) => (ROLE_VELOCITY, UNIT_MICROMETRE_PER_S),
+                Some(("monitor", _)) => (ROLE_MONITOR, UNIT_NONE),
+                Some((other, span)) => {
+                    return Err(bad(
+                        span,
+                        key("role"),
+                        format!("{other:?}: use \"position\", \"velocity\" or \"monitor\""),
+                    ))
+                }
+            };
+            let name = m.name.clone().unwrap_or_else(|| format!("ai{ch}"));
             inputs.push(InputMap {
                 channel: ch,
                 um_per_volt: g,
                 offset_um: m.offset_um,
+                info: ChannelInfo::new(role, unit, &name),
             });
+        }
+        let infos: Vec<ChannelInfo> = inputs.iter().map(|m| m.info).collect();
+        let outs: Vec<ChannelInfo> = outputs.iter().map(|m| m.info).collect();
+        // The daemon checks the same rules on READY; refusing here names the file's key.
+        if let Err(e) = ChannelMap::check("daq.toml", &infos, &outs) {
+            let why = match e {
+                shm_schema::FrameError::BadDeclaration { why, .. } => why.to_owned(),
+                other => other.to_string(),
+            };
+            return Err(bad(
+                0..0,
+                "input".into(),
+                format!("{why} (set role on [[input]])"),
+            ));
         }
         Ok(Self {
             rig: raw.rig.into_inner(),
@@ -458,5 +491,47 @@ mod tests {
             DaqConfig::parse(&ok, "f").unwrap().backend,
             BackendKind::Comedi
         );
+    }
+
+    fn with_second_input(role: &str) -> String {
+        let extra = format!("\n[[input]]\nchannel = 1\num_per_volt = 1.0\n{role}\n");
+        // The [[input]] tables must come before [realtime], so put the new one after the first.
+        DEFAULT_DAQ_CONFIG.replace(
+            "name = \"stage_y\"\n",
+            &format!("name = \"stage_y\"\n{extra}"),
+        )
+    }
+
+    #[test]
+    fn inputs_declare_their_roles_and_a_second_input_is_a_monitor_by_default() {
+        let c = DaqConfig::parse(&with_second_input(""), "f").unwrap();
+        assert_eq!(c.inputs.len(), 2);
+        assert_eq!(c.inputs[0].info.role, ROLE_POSITION);
+        assert_eq!(c.inputs[0].info.name(), "stage_y");
+        assert_eq!(c.inputs[1].info.role, ROLE_MONITOR);
+        assert_eq!(c.inputs[1].info.name(), "ai1");
+        assert_eq!(c.outputs[0].info.role, ROLE_DRIVE);
+        assert_eq!(c.outputs[0].info.unit_symbol(), "V");
+        let c = DaqConfig::parse(&with_second_input("role = \"velocity\""), "f").unwrap();
+        assert_eq!(c.inputs[1].info.role, ROLE_VELOCITY);
+        assert_eq!(c.inputs[1].info.unit_symbol(), "µm/s");
+    }
+
+    #[test]
+    fn bad_roles_are_refused_by_name() {
+        let e = DaqConfig::parse(&with_second_input("role = \"speed\""), "f")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("input[1].role") && e.contains("\"speed\""),
+            "{e}"
+        );
+        let e = DaqConfig::parse(&with_second_input("role = \"position\""), "f")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("more than one position"), "{e}");
+        let text = DEFAULT_DAQ_CONFIG.replace("role = \"position\"", "role = \"monitor\"");
+        let e = DaqConfig::parse(&text, "f").unwrap_err().to_string();
+        assert!(e.contains("no input declared as the position"), "{e}");
     }
 }

@@ -345,6 +345,16 @@ impl<B: Backend> Driver<B> {
                 let mut up = self.answer(UPLINK_READY, frame.header.seq, now_ns);
                 up.header.t_ref_ns = stamp.sampled_ns;
                 self.read_inputs(&mut up);
+                let mut ins = [ChannelInfo::default(); MAX_CHANNELS];
+                let mut outs = [ChannelInfo::default(); MAX_CHANNELS];
+                let (ni, no) = (self.settings.inputs.len(), self.settings.outputs.len());
+                for (d, m) in ins.iter_mut().zip(&self.settings.inputs) {
+                    *d = m.info;
+                }
+                for (d, m) in outs.iter_mut().zip(&self.settings.outputs) {
+                    *d = m.info;
+                }
+                up.declare(&ins[..ni], &outs[..no]);
                 up
             }
             Err(e) => {

@@ -69,11 +69,13 @@ fn settings() -> DriverSettings {
             min: -2.0,
             max: 8.0,
             safe: 1.0,
+            info: ChannelInfo::new(ROLE_DRIVE, UNIT_VOLT, "ao0"),
         }],
         inputs: vec![InputMap {
             channel: 0,
             um_per_volt: 10.0,
             offset_um: -3.0,
+            info: ChannelInfo::new(ROLE_POSITION, UNIT_MICROMETRE, "ai0"),
         }],
         watchdog_cycles: 10,
         device_dead_after_ms: 0,

@@ -117,6 +117,22 @@ pub enum EndReason {
 }
 
 impl EndReason {
+    /// In words, for people: `completed`, or `FAULT (peer lost): …` with the detail.
+    pub fn describe(&self) -> String {
+        let (what, detail) = match self {
+            Self::Completed => return "completed".into(),
+            Self::Stopped => return "stopped on request".into(),
+            Self::Signal => return "stopped by a signal".into(),
+            Self::NoPeer(d) => ("no I/O process", d),
+            Self::PeerLost(d) => ("I/O process lost", d),
+            Self::IoFault(d) => ("I/O fault", d),
+            Self::Transport(d) => ("transport failed", d),
+            Self::ErrorLimit(d) => ("tracking error limit", d),
+            Self::RecordingFailed(d) => ("recording failed", d),
+        };
+        format!("FAULT ({what}): {detail}")
+    }
+
     /// Whether this is a fault (the run did not end as asked).
     pub fn is_fault(&self) -> bool {
         !matches!(self, Self::Completed | Self::Stopped | Self::Signal)
@@ -142,6 +158,8 @@ pub struct RunOutcome {
     pub io_status_seen: u32,
     /// Who answered (from the READY frame).
     pub io_source: String,
+    /// The channels the I/O process declared in its READY.
+    pub io_channels: Option<ChannelMap>,
     /// Tracking metrics over the evaluation window.
     pub metrics: Metrics,
     /// Evaluation window start, s.
@@ -223,6 +241,9 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
     let mut cycle = Cycle::new(port, prep, obs, ctl, shutdown, clock);
     if let Err(end) = cycle.handshake() {
         cycle.out.end = end;
+        // The I/O process may have begun (a READY refused for its declarations): tell it
+        // to hold the safe output, as after every run.
+        cycle.send_safe();
         return cycle.out;
     }
     cycle.run_cycles();
@@ -230,6 +251,8 @@ pub fn run<P: DaemonPort, O: Observer, C: CycleClock>(
 }
 
 /// What one cycle's sample request got back.
+// Boxing the frame would allocate every cycle; it lives on the stack for one cycle.
+#[allow(clippy::large_enum_variant)]
 enum Reply {
     /// The sample of this cycle.
     Sample(Uplink),
@@ -257,6 +280,8 @@ pub struct Cycle<'a, P, O, C> {
     cycles: u64,
     eval_start: u64,
     begin_seq: u64,
+    /// Where the position and velocity are, from the READY's declarations.
+    channels: ChannelMap,
     // State.
     out: RunOutcome,
     acc: MetricsAccumulator,
@@ -299,6 +324,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             refused_replies: 0,
             io_status_seen: 0,
             io_source: String::new(),
+            io_channels: None,
             metrics: Metrics::default(),
             eval_start_s: exp.eval_start as f64 * exp.ts(),
             peak_abs_u_run: 0.0,
@@ -328,6 +354,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             cycles,
             eval_start,
             begin_seq: 0,
+            channels: ChannelMap::default(),
             out,
             acc: MetricsAccumulator::default(),
             settling,
@@ -378,6 +405,14 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                     self.out.io_status_seen |= up.status;
                     if up.kind == UPLINK_READY {
                         self.out.io_source = up.source().to_owned();
+                        let map = up.channel_map().map_err(|e| {
+                            EndReason::IoFault(format!(
+                                "the I/O process declared channels the daemon cannot use: \
+                                 {e}; fix its configuration"
+                            ))
+                        })?;
+                        self.channels = map;
+                        self.out.io_channels = Some(map);
                         break;
                     }
                     if up.kind == UPLINK_STATUS && up.status & STATUS_DEVICE_FAULT != 0 {
@@ -537,9 +572,11 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                     } else if up.header.seq == k {
                         self.out.io_status_seen |= up.status;
                         match up.kind {
-                            UPLINK_SAMPLE if up.n_inputs >= 1 => return Ok(Reply::Sample(up)),
-                            // A sample without inputs, or an answer that it could not
-                            // sample: this cycle has no measurement.
+                            UPLINK_SAMPLE if up.n_inputs as usize == self.channels.n_inputs => {
+                                return Ok(Reply::Sample(up))
+                            }
+                            // A sample of another shape than the READY declared, or an
+                            // answer that it could not sample: no measurement this cycle.
                             _ => {
                                 self.out.refused_replies += 1;
                                 return Ok(Reply::Missed);
@@ -587,11 +624,11 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 self.outage_start = None;
                 self.outage_safe_at = None;
                 self.out.timing.exchange.record(exchange_ns);
-                let y = up.inputs[0];
-                // A second input channel is the output velocity (the simulator's true
-                // plant velocity); controllers that estimate it ignore the offer.
-                if up.n_inputs >= 2 {
-                    self.prep.controller.velocity(up.inputs[1]);
+                let y = up.inputs[self.channels.position];
+                // Only a channel declared as the velocity is one; controllers that
+                // estimate it ignore the offer.
+                if let Some(v) = self.channels.velocity {
+                    self.prep.controller.velocity(up.inputs[v]);
                 }
                 let raw = self.prep.controller.step(&CycleInput {
                     t,
@@ -713,6 +750,15 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
     }
 
     /// The safe state, whatever happened, and the run's totals.
+    fn send_safe(&mut self) {
+        let safe_frame = Downlink::new(
+            DOWNLINK_SAFE,
+            Header::new(self.k, self.clock.now(), 0),
+            &[self.safe],
+        );
+        let _ = self.port.send(&safe_frame);
+    }
+
     fn finish(mut self) -> RunOutcome {
         let now = self.clock.now();
         let began = if self.realtime {
@@ -721,12 +767,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             self.start
         };
         self.out.elapsed_ns = now.saturating_sub(began);
-        let safe_frame = Downlink::new(
-            DOWNLINK_SAFE,
-            Header::new(self.k, self.clock.now(), 0),
-            &[self.safe],
-        );
-        let _ = self.port.send(&safe_frame);
+        self.send_safe();
         // An outage still open at the end: how many cycles it took to reach the safe
         // output (the closing safe frame counts if the fallback never got there).
         if let Some(s) = self.outage_start {

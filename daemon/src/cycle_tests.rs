@@ -70,6 +70,20 @@ struct Script {
     last_u: f64,
     sent: Vec<Downlink>,
     status: u32,
+    layout: Layout,
+}
+
+/// The channels the scripted peer declares in READY and sends in each SAMPLE.
+#[derive(Clone, Copy, PartialEq)]
+enum Layout {
+    /// Position only.
+    Position,
+    /// A velocity (always 999) before the position.
+    VelocityFirst,
+    /// The position, then a monitor input (always 5) that is no velocity.
+    MonitorSecond,
+    /// One monitor input and no position.
+    NoPosition,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -91,6 +105,37 @@ impl Script {
             last_u: 0.0,
             sent: Vec::new(),
             status: 0,
+            layout: Layout::Position,
+        }
+    }
+
+    fn with_layout(mut self, layout: Layout) -> Self {
+        self.layout = layout;
+        self
+    }
+
+    fn ready(&self, seq: u64) -> Uplink {
+        let mut up = self.up(UPLINK_READY, seq);
+        let y = ChannelInfo::new(ROLE_POSITION, UNIT_MICROMETRE, "y");
+        let v = ChannelInfo::new(ROLE_VELOCITY, UNIT_MICROMETRE_PER_S, "v");
+        let mon = ChannelInfo::new(ROLE_MONITOR, UNIT_VOLT, "ai1");
+        let inputs: &[ChannelInfo] = match self.layout {
+            Layout::Position => &[y],
+            Layout::VelocityFirst => &[v, y],
+            Layout::MonitorSecond => &[y, mon],
+            Layout::NoPosition => &[mon],
+        };
+        up.set_inputs(&[0.0; MAX_CHANNELS][..inputs.len()]);
+        up.set_outputs_applied(&[0.0]);
+        up.declare(inputs, &[ChannelInfo::new(ROLE_DRIVE, UNIT_VOLT, "u")]);
+        up
+    }
+
+    fn sample_inputs(&self, y: f64) -> ([f64; MAX_CHANNELS], usize) {
+        match self.layout {
+            Layout::Position | Layout::NoPosition => ([y, 0.0, 0.0, 0.0], 1),
+            Layout::VelocityFirst => ([999.0, y, 0.0, 0.0], 2),
+            Layout::MonitorSecond => ([y, 5.0, 0.0, 0.0], 2),
         }
     }
 
@@ -117,7 +162,7 @@ impl DaemonPort for Script {
         let now = self.clock.t.get();
         match frame.kind {
             DOWNLINK_BEGIN => match self.begin {
-                Begin::Ready => self.deliver(now, self.up(UPLINK_READY, frame.header.seq)),
+                Begin::Ready => self.deliver(now, self.ready(frame.header.seq)),
                 Begin::Fault => {
                     let mut up = self.up(UPLINK_STATUS, frame.header.seq);
                     up.status |= STATUS_DEVICE_FAULT;
@@ -125,16 +170,17 @@ impl DaemonPort for Script {
                 }
                 Begin::Nothing => {}
                 Begin::StaleThenReady => {
-                    let mut stale = self.up(UPLINK_READY, frame.header.seq ^ 2);
+                    let mut stale = self.ready(frame.header.seq ^ 2);
                     stale.status = STATUS_WATCHDOG_TRIPPED;
                     self.deliver(now, stale);
-                    self.deliver(now + 1000, self.up(UPLINK_READY, frame.header.seq));
+                    self.deliver(now + 1000, self.ready(frame.header.seq));
                 }
             },
             DOWNLINK_SAMPLE => {
                 let k = frame.header.seq;
                 let mut sample = self.up(UPLINK_SAMPLE, k);
-                sample.set_inputs(&[self.last_u]);
+                let (inputs, n) = self.sample_inputs(self.last_u);
+                sample.set_inputs(&inputs[..n]);
                 match (self.answers)(k) {
                     Answer::After(d) => self.deliver(now + d, sample),
                     Answer::Silent => {}
@@ -154,7 +200,8 @@ impl DaemonPort for Script {
                     }
                     Answer::LateThenOnTime => {
                         let mut old = self.up(UPLINK_SAMPLE, k.saturating_sub(1));
-                        old.set_inputs(&[0.0]);
+                        old.set_inputs(&inputs[..n]);
+                        old.inputs[0] = 0.0;
                         self.deliver(now, old);
                         self.deliver(now + 500, sample);
                     }
@@ -687,4 +734,132 @@ fn the_outcome_measures_its_wall_time() {
         Script::new(&clock, Begin::Ready, |_| Answer::After(1_000)),
     );
     assert!(r.out.elapsed_ns >= 1000 * 1000, "{}", r.out.elapsed_ns);
+}
+
+/// A controller that records the velocities it is offered.
+#[derive(Default)]
+struct VelocitySpy {
+    seen: std::sync::Arc<std::sync::Mutex<Vec<f64>>>,
+}
+
+impl hil_control::Controller for VelocitySpy {
+    fn name(&self) -> &'static str {
+        "spy"
+    }
+    fn sample_period(&self) -> f64 {
+        1e-4
+    }
+    fn step(&mut self, input: &CycleInput) -> f64 {
+        0.1 * (input.r - input.y)
+    }
+    fn velocity(&mut self, v: f64) {
+        self.seen.lock().unwrap().push(v);
+    }
+    fn reset(&mut self) {}
+}
+
+#[test]
+fn position_and_velocity_come_from_the_declared_channels() {
+    let clock = VClock::new();
+    let mut prep = experiment("lockstep", 10_000.0, 20, "");
+    let spy = VelocitySpy::default();
+    let seen = spy.seen.clone();
+    prep.controller = Box::new(spy);
+    let r = go(
+        &mut prep,
+        clock.clone(),
+        Script::new(&clock, Begin::Ready, |_| Answer::After(1_000))
+            .with_layout(Layout::VelocityFirst),
+    );
+    assert_eq!(r.out.end, EndReason::Completed);
+    let map = r.out.io_channels.expect("the READY's declaration is kept");
+    assert_eq!((map.position, map.velocity), (1, Some(0)));
+    // y is the last output echoed back (channel 1), never the velocity's 999.
+    assert!(r.rec.records.iter().all(|t| t.y != 999.0));
+    assert_eq!(
+        r.rec.records[1].y,
+        r.port.sent_kinds(DOWNLINK_ACTUATE)[0].outputs()[0]
+    );
+    assert_eq!(seen.lock().unwrap().len(), 20);
+    assert!(seen.lock().unwrap().iter().all(|&v| v == 999.0));
+}
+
+#[test]
+fn a_second_input_that_is_no_velocity_is_never_offered_as_one() {
+    let clock = VClock::new();
+    let mut prep = experiment("lockstep", 10_000.0, 20, "");
+    let spy = VelocitySpy::default();
+    let seen = spy.seen.clone();
+    prep.controller = Box::new(spy);
+    let r = go(
+        &mut prep,
+        clock.clone(),
+        Script::new(&clock, Begin::Ready, |_| Answer::After(1_000))
+            .with_layout(Layout::MonitorSecond),
+    );
+    assert_eq!(r.out.end, EndReason::Completed);
+    assert_eq!(r.out.missed_samples, 0);
+    assert!(
+        seen.lock().unwrap().is_empty(),
+        "offered {:?}",
+        seen.lock().unwrap()
+    );
+}
+
+#[test]
+fn a_ready_without_a_position_input_is_refused_at_the_handshake() {
+    let clock = VClock::new();
+    let mut prep = experiment("lockstep", 10_000.0, 20, "");
+    let r = go(
+        &mut prep,
+        clock.clone(),
+        Script::new(&clock, Begin::Ready, |_| Answer::After(1_000)).with_layout(Layout::NoPosition),
+    );
+    match &r.out.end {
+        EndReason::IoFault(m) => assert!(
+            m.contains("declared channels") && m.contains("no input declared as the position"),
+            "{m}"
+        ),
+        other => panic!("expected an I/O fault, got {other:?}"),
+    }
+    assert!(r.port.sent_kinds(DOWNLINK_SAMPLE).is_empty());
+    ends_safe(&r);
+}
+
+#[test]
+fn a_sample_of_another_shape_than_declared_is_refused() {
+    let clock = VClock::new();
+    let mut prep = experiment("realtime", 10_000.0, 10, "");
+    // READY declares two inputs; every SAMPLE carries one.
+    let mut script = Script::new(&clock, Begin::Ready, |_| Answer::After(1_000));
+    script.layout = Layout::MonitorSecond;
+    let mut port = ShapeShifter(script);
+    let mut rec = Recorder::with_capacity(10);
+    let out = run(
+        &mut port,
+        &mut prep,
+        &mut rec,
+        &RunControl::default(),
+        &AtomicBool::new(false),
+        &clock,
+    );
+    assert!(out.missed_samples >= 1, "{}", out.missed_samples);
+    assert!(out.refused_replies >= 1);
+}
+
+/// Passes a script through, cutting every SAMPLE to one input.
+struct ShapeShifter(Script);
+
+impl DaemonPort for ShapeShifter {
+    fn send(&mut self, frame: &Downlink) -> Result<(), ExchangeError> {
+        self.0.send(frame)
+    }
+    fn try_recv(&mut self) -> Result<Option<Uplink>, ExchangeError> {
+        Ok(self.0.try_recv()?.map(|mut up| {
+            if up.kind == UPLINK_SAMPLE {
+                up.n_inputs = 1;
+            }
+            up
+        }))
+    }
 }

@@ -66,6 +66,9 @@ pub struct RunSummary {
     pub fault: bool,
     /// Who answered the daemon (for the record only).
     pub io_source: String,
+    /// The channels it declared: what each input and output is.
+    #[serde(default)]
+    pub io_channels: Vec<ChannelEntry>,
     /// Samples that did not arrive in time.
     pub missed_samples: u64,
     /// Deadlines passed before their cycle could start.
@@ -201,6 +204,7 @@ impl RunSummary {
             end: outcome.end.clone(),
             fault: outcome.end.is_fault(),
             io_source: outcome.io_source.clone(),
+            io_channels: ChannelEntry::list(outcome.io_channels.as_ref()),
             missed_samples: outcome.missed_samples,
             overruns: outcome.overruns,
             late_replies: outcome.late_replies,
@@ -281,19 +285,12 @@ impl RunSummary {
     /// The report printed at the end of a run.
     pub fn report(&self) -> String {
         let t = &self.tracking;
-        let end = match &self.end {
-            EndReason::Completed => "completed".to_owned(),
-            EndReason::Stopped => "stopped on request".to_owned(),
-            EndReason::Signal => "stopped by a signal".to_owned(),
-            other => format!(
-                "FAULT: {}",
-                serde_json::to_string(other).unwrap_or_default()
-            ),
-        };
+        let end = self.end.describe();
+        let (eu, uu) = (self.unit_of("position"), self.unit_of("drive"));
         format!(
             "experiment {name} ({mode:?}, {rate} Hz, {done}/{planned} cycles) against {src}: {end}\n\
-             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max}, mean |e| = {mean}, \
-             RMS e = {rms}, peak |u| = {pu} (whole run {pur}){settle}\n\
+             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max}{eu}, mean |e| = {mean}{eu}, \
+             RMS e = {rms}{eu}, peak |u| = {pu}{uu} (whole run {pur}{uu}){settle}\n\
              missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
              telemetry dropped {td}\n{rec}{table}",
             name = self.experiment,
@@ -304,11 +301,11 @@ impl RunSummary {
             src = if self.io_source.is_empty() { "?" } else { &self.io_source },
             ws = t.window_start_s,
             n = t.samples,
-            max = value(t.max_abs_error, 6),
-            mean = value(t.mean_abs_error, 6),
-            rms = value(t.rms_error, 6),
-            pu = value(t.peak_abs_u, 4),
-            pur = value(t.peak_abs_u_run, 4),
+            max = significant(t.max_abs_error),
+            mean = significant(t.mean_abs_error),
+            rms = significant(t.rms_error),
+            pu = significant(t.peak_abs_u),
+            pur = significant(t.peak_abs_u_run),
             settle = match (t.settling_band, t.settling_time_s) {
                 (Some(b), Some(s)) => format!(", settled into ±{b} at {s:.6} s"),
                 (Some(b), None) => format!(", not settled into ±{b}"),
@@ -322,6 +319,19 @@ impl RunSummary {
             rec = self.recording.as_ref().map_or(String::new(), recording_line),
             table = self.timing.table(),
         )
+    }
+}
+
+/// Six significant digits, so a metre-unit error of 3e-7 does not print as 0.000000.
+pub fn significant(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return value(v, 0);
+    }
+    let digits = 5 - v.abs().log10().floor() as i32;
+    if (0..=9).contains(&digits) {
+        format!("{v:.*}", digits as usize)
+    } else {
+        format!("{v:.5e}")
     }
 }
 
@@ -366,6 +376,7 @@ pub(crate) mod tests {
             refused_replies: 0,
             io_status_seen: 0,
             io_source: "test".into(),
+            io_channels: None,
             metrics,
             eval_start_s: 0.0,
             peak_abs_u_run: f64::INFINITY,
@@ -407,5 +418,52 @@ pub(crate) mod tests {
         let r = s.report();
         assert!(r.contains("max |e| = not measured"), "{r}");
         assert!(!r.contains("max |e| = 0.000000"), "{r}");
+    }
+}
+
+/// One declared channel, as the summary and the manifest list it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ChannelEntry {
+    /// `input` or `output`.
+    pub direction: String,
+    /// Index in the exchange's frames.
+    pub index: usize,
+    /// The I/O process's name for it.
+    pub name: String,
+    /// `position`, `velocity`, `monitor` or `drive`.
+    pub role: String,
+    /// Unit symbol (empty for a pure number).
+    pub unit: String,
+}
+
+impl RunSummary {
+    /// ` µm`-style suffix: the unit of the declared channel with `role`, or nothing.
+    fn unit_of(&self, role: &str) -> String {
+        self.io_channels
+            .iter()
+            .find(|c| c.role == role && !c.unit.is_empty())
+            .map_or(String::new(), |c| format!(" {}", c.unit))
+    }
+}
+
+impl ChannelEntry {
+    fn list(map: Option<&shm_schema::ChannelMap>) -> Vec<Self> {
+        let Some(m) = map else { return Vec::new() };
+        let entry = |direction: &str, index: usize, c: &shm_schema::ChannelInfo| Self {
+            direction: direction.into(),
+            index,
+            name: c.name().into(),
+            role: c.role_name().into(),
+            unit: c.unit_symbol().into(),
+        };
+        let ins = m.inputs[..m.n_inputs]
+            .iter()
+            .enumerate()
+            .map(|(i, c)| entry("input", i, c));
+        let outs = m.outputs[..m.n_outputs]
+            .iter()
+            .enumerate()
+            .map(|(i, c)| entry("output", i, c));
+        ins.chain(outs).collect()
     }
 }

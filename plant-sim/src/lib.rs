@@ -7,7 +7,7 @@
 pub mod app;
 mod config;
 
-pub use config::{SimConfig, SimConfigError, DEFAULT_SIM_CONFIG};
+pub use config::{ConfigError, SimConfig, DEFAULT_SIM_CONFIG};
 
 use hil_control::spec::PlantSpec;
 use hil_control::Plant;
@@ -103,9 +103,25 @@ impl Simulator {
         match spec.build(ts) {
             Ok(plant) => {
                 self.plant = Some(plant);
-                let y = self.plant.as_mut().map(|p| p.measure()).unwrap_or(0.0);
                 let mut up = self.answer(UPLINK_READY, frame.header.seq, now_ns);
-                up.set_inputs(&[y]);
+                let (input_unit, output_unit) = units(&self.config.plant);
+                let y = ChannelInfo::new(ROLE_POSITION, output_unit, "y");
+                let drive = ChannelInfo::new(ROLE_DRIVE, input_unit, "u");
+                // Same shape as every SAMPLE that follows: the READY is the declaration.
+                let p = self.plant.as_mut().expect("just built");
+                let y0 = p.measure();
+                match p.true_velocity() {
+                    Some(v) => {
+                        let vel =
+                            ChannelInfo::new(ROLE_VELOCITY, velocity_unit(output_unit), "v_true");
+                        up.set_inputs(&[y0, v]);
+                        up.declare(&[y, vel], &[drive]);
+                    }
+                    None => {
+                        up.set_inputs(&[y0]);
+                        up.declare(&[y], &[drive]);
+                    }
+                }
                 up
             }
             Err(_) => {
@@ -198,6 +214,24 @@ impl IoHandler for Simulator {
 }
 
 // Through the spec's serde form, so new plant kinds in hil-control need no change here.
+/// The plant's input and output units: the papers' models are written in their own
+/// (Chen's bimorph in SI, Hwang's P-246 from µm to µm).
+fn units(spec: &PlantSpec) -> (u8, u8) {
+    match spec {
+        PlantSpec::NanoOp65(_) | PlantSpec::LinearTf(_) => (UNIT_VOLT, UNIT_MICROMETRE),
+        PlantSpec::Bimorph(_) => (UNIT_VOLT, UNIT_METRE),
+        PlantSpec::P246(_) => (UNIT_MICROMETRE, UNIT_MICROMETRE),
+    }
+}
+
+fn velocity_unit(position_unit: u8) -> u8 {
+    if position_unit == UNIT_METRE {
+        UNIT_METRE_PER_S
+    } else {
+        UNIT_MICROMETRE_PER_S
+    }
+}
+
 fn plant_name(spec: &PlantSpec) -> String {
     toml::Value::try_from(spec)
         .ok()
@@ -276,5 +310,45 @@ mod tests {
         // A request the actuation did not answer is answered as usual.
         let req = Downlink::new(DOWNLINK_SAMPLE, Header::new(1, 0, 0), &[]);
         assert!(s.handle(&req, 0).is_some());
+    }
+
+    fn ready_of(plant: &str) -> Uplink {
+        let start = DEFAULT_SIM_CONFIG.find("[plant]").unwrap();
+        let end = start + DEFAULT_SIM_CONFIG[start + 1..].find("\n[").unwrap() + 1;
+        let text = format!(
+            "{}[plant]\n{plant}\n{}",
+            &DEFAULT_SIM_CONFIG[..start],
+            &DEFAULT_SIM_CONFIG[end..]
+        );
+        let mut s = Simulator::new(SimConfig::parse(&text, "test").unwrap());
+        let mut b = Downlink::new(DOWNLINK_BEGIN, Header::new(1, 0, 0), &[0.0]);
+        b.period_ns = 100_000;
+        s.handle(&b, 0).unwrap()
+    }
+
+    #[test]
+    fn ready_declares_the_channels_every_sample_carries_in_the_plants_units() {
+        let up = ready_of("kind = \"nano-op65\"");
+        let map = up.channel_map().unwrap();
+        assert_eq!(map.position_info().unit_symbol(), "µm");
+        assert_eq!(map.drive_info().unit_symbol(), "V");
+        let mut s = sim();
+        begin(&mut s);
+        let sample = s
+            .handle(
+                &Downlink::new(DOWNLINK_SAMPLE, Header::new(0, 0, 0), &[]),
+                0,
+            )
+            .unwrap();
+        assert_eq!(sample.n_inputs as usize, map.n_inputs);
+        if let Some(v) = map.velocity {
+            assert_eq!(map.inputs[v].unit_symbol(), "µm/s");
+        }
+        let bimorph = ready_of("kind = \"bimorph\"").channel_map().unwrap();
+        assert_eq!(bimorph.position_info().unit_symbol(), "m");
+        assert_eq!(
+            bimorph.inputs[bimorph.velocity.unwrap()].unit_symbol(),
+            "m/s"
+        );
     }
 }

@@ -45,7 +45,7 @@ pub const STATE_FAULTED: u32 = 5;
 
 /// Client → daemon.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlRequest.v2")]
+#[type_name("piezo_hil::ControlRequest.v3")]
 #[repr(C)]
 pub struct ControlRequest {
     /// Common header; `seq` is the client's request counter.
@@ -62,7 +62,7 @@ pub struct ControlRequest {
 
 /// Daemon → client.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlAnswer.v2")]
+#[type_name("piezo_hil::ControlAnswer.v3")]
 #[repr(C)]
 pub struct ControlAnswer {
     /// Common header; `seq` echoes the request.

@@ -7,7 +7,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"PHIL");
 
 /// First field of every payload.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("piezo_hil::Header.v2")]
+#[type_name("piezo_hil::Header.v3")]
 #[repr(C)]
 pub struct Header {
     /// Always [`MAGIC`].
@@ -67,6 +67,16 @@ pub enum FrameError {
         found: u32,
         /// The limit.
         max: usize,
+    },
+    /// A channel declaration the daemon cannot use.
+    #[error("{frame}.{field}: {why}")]
+    BadDeclaration {
+        /// Payload type name.
+        frame: &'static str,
+        /// Field name.
+        field: &'static str,
+        /// What is wrong.
+        why: &'static str,
     },
     /// A sample value is NaN or infinite.
     #[error("{frame}.{field}[{index}]: not a finite number ({value})")]

@@ -5,7 +5,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::header::{check_channels, check_finite};
-use crate::{FrameError, Header, MAX_CHANNELS};
+use crate::{ChannelInfo, ChannelMap, FrameError, Header, MAX_CHANNELS};
 
 /// Downlink kind: an experiment begins; the I/O process resets (a simulator re-discretises
 /// its plant for [`Downlink::period_ns`]) and answers [`UPLINK_READY`].
@@ -43,7 +43,7 @@ pub const STATUS_SEQUENCE_GAP: u32 = 1 << 6;
 
 /// Daemon → I/O process.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Downlink.v2")]
+#[type_name("piezo_hil::Downlink.v3")]
 #[repr(C)]
 pub struct Downlink {
     /// Common header; `seq` is the cycle number, `t_ref_ns` its deadline.
@@ -62,7 +62,7 @@ pub struct Downlink {
 
 /// I/O process → daemon.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Uplink.v2")]
+#[type_name("piezo_hil::Uplink.v3")]
 #[repr(C)]
 pub struct Uplink {
     /// Common header; `seq` echoes the request, `t_ref_ns` is when the inputs were sampled.
@@ -86,6 +86,10 @@ pub struct Uplink {
     /// Who answers, NUL-padded ASCII (e.g. `plant-sim:nano-op65`): for the record only,
     /// the daemon's behaviour never depends on it.
     pub source: [u8; 32],
+    /// What each input is (meaningful in [`UPLINK_READY`], first `n_inputs` entries).
+    pub input_channels: [ChannelInfo; MAX_CHANNELS],
+    /// What each output is (meaningful in [`UPLINK_READY`], first `n_outputs` entries).
+    pub output_channels: [ChannelInfo; MAX_CHANNELS],
 }
 
 impl Downlink {
@@ -139,6 +143,8 @@ impl Uplink {
             inputs: [0.0; MAX_CHANNELS],
             outputs_applied: [0.0; MAX_CHANNELS],
             source: [0; 32],
+            input_channels: [ChannelInfo::default(); MAX_CHANNELS],
+            output_channels: [ChannelInfo::default(); MAX_CHANNELS],
         }
     }
 
@@ -177,6 +183,29 @@ impl Uplink {
     /// The meaningful inputs.
     pub fn inputs(&self) -> &[f64] {
         &self.inputs[..(self.n_inputs as usize).min(MAX_CHANNELS)]
+    }
+
+    /// Declares the channels (at most [`MAX_CHANNELS`] each way); a READY carries them.
+    pub fn declare(&mut self, inputs: &[ChannelInfo], outputs: &[ChannelInfo]) {
+        let ni = inputs.len().min(MAX_CHANNELS);
+        let no = outputs.len().min(MAX_CHANNELS);
+        self.input_channels = [ChannelInfo::default(); MAX_CHANNELS];
+        self.output_channels = [ChannelInfo::default(); MAX_CHANNELS];
+        self.input_channels[..ni].copy_from_slice(&inputs[..ni]);
+        self.output_channels[..no].copy_from_slice(&outputs[..no]);
+    }
+
+    /// The channel map a READY declares, checked (see [`ChannelMap::check`]). The counts
+    /// come from `n_inputs` and `n_outputs`, so a READY announces the shape of every
+    /// SAMPLE that follows.
+    pub fn channel_map(&self) -> Result<ChannelMap, FrameError> {
+        let ni = (self.n_inputs as usize).min(MAX_CHANNELS);
+        let no = (self.n_outputs as usize).min(MAX_CHANNELS);
+        ChannelMap::check(
+            "Uplink",
+            &self.input_channels[..ni],
+            &self.output_channels[..no],
+        )
     }
 
     /// Sets [`Uplink::source`], truncated to fit.

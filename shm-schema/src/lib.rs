@@ -11,12 +11,14 @@
 //! an incompatible-type error, and every header carries the version, checked per frame.
 #![deny(missing_docs)]
 
+mod channels;
 mod control;
 mod header;
 mod io;
 mod names;
 mod telemetry;
 
+pub use channels::*;
 pub use control::*;
 pub use header::*;
 pub use io::*;
@@ -25,7 +27,7 @@ pub use telemetry::*;
 
 /// Version of this contract. Bump it on any change of a payload's layout or meaning; the
 /// type names in the `#[type_name]` attributes must carry the same number (a test checks).
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Number of analogue channels carried per direction. Fixed so frames stay plain data.
 pub const MAX_CHANNELS: usize = 4;

@@ -18,7 +18,7 @@ pub const TELEMETRY_SAFE: u32 = 1 << 3;
 
 /// One control cycle.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Telemetry.v2")]
+#[type_name("piezo_hil::Telemetry.v3")]
 #[repr(C)]
 pub struct Telemetry {
     /// `seq` is the cycle number, `t_ref_ns` its deadline.
@@ -78,7 +78,7 @@ pub const TELEMETRY_BATCH: usize = 128;
 
 /// Consecutive cycles' records, oldest first; only the first `len` are valid.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::TelemetryBatch.v2")]
+#[type_name("piezo_hil::TelemetryBatch.v3")]
 #[repr(C)]
 pub struct TelemetryBatch {
     /// Valid records, 1..=[`TELEMETRY_BATCH`].

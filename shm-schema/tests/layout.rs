@@ -29,7 +29,7 @@ fn downlink_layout() {
 
 #[test]
 fn uplink_layout() {
-    assert_eq!(size_of::<Uplink>(), 160);
+    assert_eq!(size_of::<Uplink>(), 288);
     assert_eq!(offset_of!(Uplink, kind), 32);
     assert_eq!(offset_of!(Uplink, status), 36);
     assert_eq!(offset_of!(Uplink, n_inputs), 40);
@@ -39,6 +39,17 @@ fn uplink_layout() {
     assert_eq!(offset_of!(Uplink, inputs), 64);
     assert_eq!(offset_of!(Uplink, outputs_applied), 96);
     assert_eq!(offset_of!(Uplink, source), 128);
+    assert_eq!(offset_of!(Uplink, input_channels), 160);
+    assert_eq!(offset_of!(Uplink, output_channels), 224);
+}
+
+#[test]
+fn channel_info_layout() {
+    assert_eq!(size_of::<ChannelInfo>(), 16);
+    assert_eq!(align_of::<ChannelInfo>(), 1);
+    assert_eq!(offset_of!(ChannelInfo, role), 0);
+    assert_eq!(offset_of!(ChannelInfo, unit), 1);
+    assert_eq!(offset_of!(ChannelInfo, name), 4);
 }
 
 #[test]
