@@ -207,7 +207,7 @@ pub fn spawn_cycle_thread(
     let calibration = ready.calibration;
     // The cycle thread is pinned now; everything else stays off its core.
     hil_rt::leave_rt_core(rt_state.cpu);
-    spawn_telemetry_thread(&cfg.rig, tap, rt_state.cpu, shutdown)?;
+    spawn_telemetry_thread(&cfg.rig, tap, rt_state.cpu)?;
     let (jobs_tx, jobs_rx) = mpsc::channel::<Job>();
     let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
     std::thread::Builder::new()
@@ -239,7 +239,6 @@ fn spawn_telemetry_thread(
     rig: &str,
     mut tap: TelemetryTap,
     rt_cpu: Option<usize>,
-    shutdown: &'static AtomicBool,
 ) -> anyhow::Result<()> {
     let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
     let rig = rig.to_owned();
@@ -267,10 +266,10 @@ fn spawn_telemetry_thread(
                     publisher.connect();
                 }
                 rounds += 1;
-                if tap.forward(&mut publisher) == 0
-                    && shutdown.load(Ordering::Relaxed)
-                    && tap.counters().drained()
-                {
+                // Leave only when the cycle thread has dropped its feed: on a shutdown the
+                // cycle still pushes its last record after the flag is set, and that record
+                // is the recording's last row.
+                if tap.forward(&mut publisher) == 0 && tap.feed_closed() {
                     return;
                 }
                 // One batch a round, not one record a wake-up: the core this runs on is

@@ -116,6 +116,12 @@ impl TelemetryTap {
         n
     }
 
+    /// Whether the feed is gone (its cycle thread ended): nothing more can arrive, so once
+    /// [`TelemetryTap::forward`] returns 0 every record has been forwarded.
+    pub fn feed_closed(&self) -> bool {
+        self.rx.is_abandoned()
+    }
+
     /// Takes every waiting record without publishing (tests, or no telemetry service).
     pub fn discard(&mut self) -> usize {
         let mut n = 0;
@@ -151,5 +157,22 @@ mod tests {
         assert_eq!(tap.discard(), 4);
         assert!(c.drained());
         assert_eq!(feed.room(), 4);
+    }
+
+    #[test]
+    fn the_tap_sees_the_feed_close_only_after_its_last_push() {
+        let (mut feed, mut tap) = telemetry_ring(8);
+        feed.push(&Telemetry::new(Header::new(0, 0, 0)));
+        assert_eq!(tap.discard(), 1);
+        // Drained while the cycle still runs: not the end, a record may follow.
+        assert!(feed.counters().drained() && !tap.feed_closed());
+        feed.push(&Telemetry::new(Header::new(1, 0, 0)));
+        drop(feed);
+        assert!(tap.feed_closed());
+        assert_eq!(
+            tap.discard(),
+            1,
+            "the record pushed last is still there to forward"
+        );
     }
 }
