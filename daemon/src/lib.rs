@@ -8,6 +8,7 @@ pub mod config;
 pub mod cycle;
 mod error;
 pub mod experiment;
+pub mod experiment_text;
 pub mod service;
 pub mod summary;
 pub mod timing;

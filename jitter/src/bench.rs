@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use hil_daemon::experiment_text::PiFfSine;
 use hil_latency::Percentiles;
 use hil_rt::setup::{RtThrottle, ThrottleOff};
 use serde::{Deserialize, Serialize};
@@ -268,33 +269,16 @@ impl Drop for Proc {
 /// nominal inverse, stable at every rate (kp = 3 is unstable below ~46.5 kHz), tracking
 /// the dissertation's 10 Hz, 25 µm sine.
 fn timing_experiment(name: &str, rate_hz: f64, duration_s: f64) -> String {
-    format!(
-        r#"name = "{name}"
-mode = "realtime"
-rate_hz = {rate_hz:.1}
-duration_s = {duration_s}
-on_missed_sample = "hold"
-# This VM's host pauses it for milliseconds now and then: a lost peer is 100 ms silent.
-peer_lost_after = {lost}
-[evaluation]
-skip_s = {skip}
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#,
-        lost = (rate_hz * 0.1) as u64,
-        skip = (duration_s * 0.2).min(2.0),
-    )
+    PiFfSine::new(name, "realtime", rate_hz, duration_s)
+        .kp(0.0)
+        // This VM's host pauses it for milliseconds now and then: a lost peer is 100 ms
+        // silent.
+        .set(format!(
+            "on_missed_sample = \"hold\"\npeer_lost_after = {}",
+            (rate_hz * 0.1) as u64
+        ))
+        .evaluate(format!("skip_s = {:?}", (duration_s * 0.2).min(2.0)))
+        .text()
 }
 
 /// Table 3.1's loop: PI kp = 3, ki = 50, g = 1 with the nominal inverse, at `freq` Hz.
@@ -307,34 +291,15 @@ fn papers_experiment(
 ) -> (String, f64) {
     // The integrator settles within ~1 s; evaluated over the last two periods.
     let duration = duration.unwrap_or(1.2f64.max(3.0 / freq) + 2.0 / freq);
-    (
-        format!(
-            r#"name = "{name}"
-mode = "{mode}"
-rate_hz = {rate_hz:.1}
-duration_s = {duration}
-on_missed_sample = "hold"
-peer_lost_after = {lost}
-[evaluation]
-last_periods = 2.0
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = {freq:.1}
-[controller]
-kind = "pi-ff"
-kp = 3.0
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#,
-            lost = (rate_hz * 0.1) as u64,
-        ),
-        duration,
-    )
+    let text = PiFfSine::new(name, mode, rate_hz, duration)
+        .frequency(freq)
+        .set(format!(
+            "on_missed_sample = \"hold\"\npeer_lost_after = {}",
+            (rate_hz * 0.1) as u64
+        ))
+        .evaluate("last_periods = 2.0")
+        .text();
+    (text, duration)
 }
 
 struct Bench<'a> {

@@ -1,11 +1,12 @@
 //! Helpers for the cross-process tests: locate the `hil` binary cargo built beside the
 //! test executable, start simulator processes on a private rig, build experiments.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hil_daemon::cycle::{run, Monotonic, Observer, Recorder, RunControl, RunOutcome};
 use hil_daemon::experiment::Experiment;
+pub use hil_daemon::experiment_text::PiFfSine;
 use hil_exchange::{DaemonLink, Endpoint, Loopback};
 use hil_plant_sim::{SimConfig, Simulator};
 
@@ -59,14 +60,20 @@ mod tempfile {
 impl SimProcess {
     /// Starts a simulator for `rig` with `config` (TOML) or the built-in default.
     pub fn start(rig: &str, config: Option<&str>) -> Self {
+        Self::spawn(rig, config, &[])
+    }
+
+    /// Starts a simulator for `rig` with `config` (TOML) and further arguments (e.g.
+    /// `--priority 70`), pinned to core 0 as [`SimProcess::start`] does.
+    pub fn start_with(rig: &str, config: &str, extra: &[&str]) -> Self {
+        Self::spawn(rig, Some(config), extra)
+    }
+
+    fn spawn(rig: &str, config: Option<&str>, extra: &[&str]) -> Self {
         let mut cmd = Command::new(hil_binary());
         // Off the daemon's core (1 by default): a SCHED_FIFO daemon busy-polling for the
         // reply would otherwise keep the simulator from running until the poll times out.
-        cmd.arg("plant-sim")
-            .arg("--rig")
-            .arg(rig)
-            .arg("--cpu")
-            .arg("0");
+        cmd.args(["plant-sim", "--rig", rig, "--cpu", "0"]);
         let cfg_file = config.map(|text| {
             let p = std::env::temp_dir().join(format!("{rig}-sim.toml"));
             std::fs::write(&p, text).unwrap();
@@ -76,6 +83,7 @@ impl SimProcess {
             cmd.arg("--config").arg(p.as_ref());
         }
         let child = cmd
+            .args(extra)
             .stdin(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -90,25 +98,6 @@ impl SimProcess {
     pub fn kill9(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
-    }
-
-    /// Starts a simulator for `rig` with `config` (TOML) and further arguments (e.g.
-    /// `--priority 70`), pinned to core 0 as [`SimProcess::start`] does.
-    pub fn start_with(rig: &str, config: &str, extra: &[&str]) -> Self {
-        let p = std::env::temp_dir().join(format!("{rig}-sim.toml"));
-        std::fs::write(&p, config).unwrap();
-        let child = Command::new(hil_binary())
-            .args(["plant-sim", "--rig", rig, "--cpu", "0", "--config"])
-            .arg(&p)
-            .args(extra)
-            .stdin(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("spawn hil plant-sim");
-        Self {
-            child,
-            _config: Some(tempfile::TempPath(p)),
-        }
     }
 }
 
@@ -156,33 +145,45 @@ pub fn run_with<P: hil_exchange::DaemonPort, O: Observer>(
     run(port, prep, obs, &ctl, &shutdown, &Monotonic)
 }
 
+/// Top-level keys of a slow realtime run that must ride out a busy machine: hold the last
+/// output through missed samples, never call the peer lost, a generous reply budget.
+pub const SLOW_REALTIME: &str =
+    "on_missed_sample = \"hold\"\npeer_lost_after = 100000\nreply_timeout_fraction = 0.9";
+
 /// A lockstep PI + feedforward + inverse experiment (dissertation Table 3.1 gains) on a
 /// sine of `freq` Hz and 25 µm amplitude at `rate` Hz.
 pub fn table_3_1_experiment(freq: f64, rate: f64, duration: f64, periods: f64) -> Experiment {
-    let text = format!(
-        r#"
-name = "table-3-1-{freq}hz"
-mode = "lockstep"
-rate_hz = {rate:.1}
-duration_s = {duration}
-[evaluation]
-last_periods = {periods:.1}
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = {freq:.1}
-[controller]
-kind = "pi-ff"
-kp = 3.0
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#
-    );
+    let text = PiFfSine::new(&format!("table-3-1-{freq}hz"), "lockstep", rate, duration)
+        .frequency(freq)
+        .evaluate(format!("last_periods = {periods:?}"))
+        .text();
     Experiment::parse(&text, "test").unwrap()
+}
+
+/// Runs `attempt` until the simulator answers (a first run may start before it is up; the
+/// ports' first use and lazy state allocate, so allocation tests warm up this way).
+/// Panics on any other outcome, or after 10 s.
+pub fn warm_up(mut attempt: impl FnMut() -> RunOutcome) {
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        let out = attempt();
+        println!("warm-up: {:?}", out.end);
+        if out.end == hil_daemon::cycle::EndReason::Completed {
+            return;
+        }
+        assert!(
+            matches!(out.end, hil_daemon::cycle::EndReason::NoPeer(_)) && Instant::now() < until,
+            "{:?}",
+            out.end
+        );
+    }
+}
+
+/// One serial DAQ chain at a time within a test program: several emulators, drivers and
+/// daemons on two cores would turn the tests into a measurement of the scheduler.
+pub fn one_chain_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// A serial DAQ chain serving `rig`: `hil daq-emulator` on a pseudo-terminal and `hil daq`
@@ -376,6 +377,22 @@ pub fn emulator_transitions(log: &str) -> Vec<(u64, bool)> {
         .collect()
 }
 
+/// `hil daemon ARGS --output-dir DIR --once EXPERIMENT`, its output piped: one experiment,
+/// then exit, as the tests run a daemon.
+pub fn daemon_once(args: &[&str], output_dir: &Path, experiment: &Path) -> Command {
+    let mut cmd = Command::new(hil_binary());
+    cmd.arg("daemon")
+        .args(args)
+        .arg("--output-dir")
+        .arg(output_dir)
+        .arg("--once")
+        .arg(experiment)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    cmd
+}
+
 /// A running `hil daemon --once <experiment>` on `rig`, real-time where privileged.
 pub struct DaemonOnce {
     child: Option<Child>,
@@ -389,19 +406,12 @@ impl DaemonOnce {
         std::fs::create_dir_all(&dir).unwrap();
         let exp = dir.join("exp.toml");
         std::fs::write(&exp, experiment).unwrap();
-        let mut cmd = Command::new(hil_binary());
-        cmd.arg("daemon").arg("--rig").arg(rig);
-        if !rt {
-            cmd.arg("--no-rt");
-        }
-        let child = cmd
-            .arg("--output-dir")
-            .arg(&dir)
-            .arg("--once")
-            .arg(&exp)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+        let args: &[&str] = if rt {
+            &["--rig", rig]
+        } else {
+            &["--rig", rig, "--no-rt"]
+        };
+        let child = daemon_once(args, &dir, &exp)
             .spawn()
             .expect("spawn hil daemon");
         Self {

@@ -39,20 +39,7 @@ fn the_cycle_does_not_allocate() {
             )
         })
     };
-    // Warm-up until the simulator answers: first use of the ports and lazy state allocate.
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
-    loop {
-        let (out, c) = measure(10_000);
-        println!("warm-up: {:?}, {c:?}", out.end);
-        if out.end == EndReason::Completed {
-            break;
-        }
-        assert!(
-            matches!(out.end, EndReason::NoPeer(_)) && std::time::Instant::now() < until,
-            "{:?}",
-            out.end
-        );
-    }
+    warm_up(|| measure(10_000).0);
     // Same experiment, two lengths: setup and teardown allocate the same either way, so
     // any difference is what the extra cycles allocated.
     let mut counts = Vec::new();

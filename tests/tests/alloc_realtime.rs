@@ -16,30 +16,15 @@ use hil_tests::*;
 static ALLOC: CountingAllocator = CountingAllocator::new();
 
 fn realtime_experiment(cycles: u64) -> Experiment {
-    let text = format!(
-        r#"
-name = "alloc-realtime"
-mode = "realtime"
-rate_hz = 10000.0
-duration_s = {}
-on_missed_sample = "hold"
-peer_lost_after = 100000
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#,
-        cycles as f64 / 10_000.0
-    );
+    let text = PiFfSine::new(
+        "alloc-realtime",
+        "realtime",
+        10_000.0,
+        cycles as f64 / 10_000.0,
+    )
+    .kp(0.0)
+    .set("on_missed_sample = \"hold\"\npeer_lost_after = 100000")
+    .text();
     Experiment::parse(&text, "test").unwrap()
 }
 
@@ -111,20 +96,7 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
         let stats = recording.finish(out.cycles_done).unwrap();
         (out, counts, live_got, stats)
     };
-    // Warm-up until the simulator answers: first use of the ports and lazy state allocate.
-    let until = std::time::Instant::now() + Duration::from_secs(10);
-    loop {
-        let (out, c, _, _) = measure(2_000, false);
-        println!("warm-up: {:?}, {c:?}", out.end);
-        if out.end == EndReason::Completed {
-            break;
-        }
-        assert!(
-            matches!(out.end, EndReason::NoPeer(_)) && std::time::Instant::now() < until,
-            "{:?}",
-            out.end
-        );
-    }
+    warm_up(|| measure(2_000, false).0);
     // Same experiment, two lengths, a live subscriber attaching during both: setup and
     // teardown allocate the same either way, so any difference is the extra cycles'.
     let mut counts = Vec::new();

@@ -5,7 +5,6 @@
 //! filled by unread replies) happens within seconds. Every wait has a limit that only
 //! catches a hang; no assertion is about wall-clock time.
 use std::process::Child;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use hil_daemon::cycle::{EndReason, Recorder, RunOutcome};
@@ -15,13 +14,6 @@ use hil_tests::fault_matrix::{self, Row};
 use hil_tests::*;
 use shm_schema::{Downlink, Header, DOWNLINK_SAFE};
 
-/// One chain at a time (see daq_serial.rs).
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
-}
-
 const PLANT: &str = r#"
 [plant]
 kind = "nano-op65"
@@ -30,30 +22,12 @@ convention = "full-width"
 "#;
 
 fn experiment(extra: &str) -> Experiment {
-    let text = format!(
-        r#"
-name = "daq-faults"
-mode = "lockstep"
-rate_hz = 1000.0
-duration_s = 0.6
-seed = 7
-lockstep_timeout_ms = 3000.0
-{extra}
-[limits]
-safe_output = 0.0
-output_min = -10.0
-output_max = 10.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-inverse = "nano-op65"
-"#
-    );
+    let text = PiFfSine::new("daq-faults", "lockstep", 1000.0, 0.6)
+        .kp(0.0)
+        .output_range(-10.0, 10.0)
+        .safe_output(0.0)
+        .set(format!("seed = 7\nlockstep_timeout_ms = 3000.0\n{extra}"))
+        .text();
     Experiment::parse(&text, "test").unwrap()
 }
 
@@ -145,7 +119,7 @@ fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitSta
 
 #[test]
 fn a_stall_while_idle_under_heartbeats_is_resynchronised_and_the_next_run_completes() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("stall-idle");
     let mut chain = chain(&rig, "stall@3:1500", 10_000);
     std::thread::sleep(Duration::from_millis(300));
@@ -188,7 +162,7 @@ fn a_stall_while_idle_under_heartbeats_is_resynchronised_and_the_next_run_comple
 
 #[test]
 fn sigterm_ends_a_driver_whose_line_is_stalled() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("stall-term");
     // Stalled for longer than the test; the driver never gives up by itself here.
     let mut chain = chain(&rig, "stall@3:600000", 0);
@@ -233,7 +207,7 @@ fn sigterm_ends_a_driver_whose_line_is_stalled() {
 
 #[test]
 fn a_line_dead_for_the_configured_time_ends_the_driver_non_zero_with_the_reason() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("stall-dead");
     let mut chain = chain(&rig, "stall@3:600000", 1500);
     std::thread::sleep(Duration::from_millis(300));
@@ -292,7 +266,7 @@ fn transitions_with_cause(log: &str) -> Vec<(u64, bool, String)> {
 
 #[test]
 fn under_hold_missed_samples_keep_the_output_and_only_the_end_of_the_run_makes_it_safe() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("hold");
     // Replies from 6 on alternate sample (even) and apply (odd): corrupt and truncate
     // samples and applies, and stall the board once.

@@ -2,21 +2,12 @@
 //! `hil daq-emulator` ↔ Nano-OP65, against the same experiment on plant-sim; faults on the
 //! line; the daemon killed under a live output. Every wait has a limit (no hang), and no
 //! assertion is about wall-clock time: times are measured and printed.
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use hil_daemon::cycle::EndReason;
 use hil_daemon::experiment::Experiment;
 use hil_tests::*;
 use shm_schema::STATUS_DEVICE_FAULT;
-
-/// One chain at a time: several emulators, drivers and daemons on two cores would turn
-/// the tests into a measurement of the scheduler.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 /// The same stage for both sides: the Nano-OP65 with perturbed weights, sensor noise on
 /// (seeded), so the comparison also covers the noise draws.
@@ -40,36 +31,18 @@ const QUANTISATION_TOL_UM: f64 = 100.0 * 1e-5;
 
 /// PI (integral only, stable at 1 kHz) + feedforward + nominal inverse on a 10 Hz sine.
 fn experiment(mode: &str, duration: f64, extra: &str) -> String {
-    format!(
-        r#"
-name = "daq-serial-{mode}"
-mode = "{mode}"
-rate_hz = 1000.0
-duration_s = {duration:.1}
-seed = 7
-{extra}
-[evaluation]
-last_periods = 5.0
-[limits]
-safe_output = 0.0
-output_min = -10.0
-output_max = 10.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-inverse = "nano-op65"
-"#
-    )
+    PiFfSine::new(&format!("daq-serial-{mode}"), mode, 1000.0, duration)
+        .kp(0.0)
+        .output_range(-10.0, 10.0)
+        .safe_output(0.0)
+        .set(format!("seed = 7\n{extra}"))
+        .evaluate("last_periods = 5.0")
+        .text()
 }
 
 #[test]
 fn lockstep_through_the_serial_chain_matches_plant_sim_within_quantisation() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("daq-lock");
     let _chain = DaqChain::start(
         &rig,
@@ -166,31 +139,31 @@ fn safe_in_the_middle(log: &str) -> bool {
 // BEGIN, 4 = SAFE, 5 = first sample; from 6 on the loop alternates sample (even) and
 // apply (odd).
 
-#[test]
-fn a_corrupted_reply_is_a_counted_fault_a_missed_sample_and_a_safe_output() {
-    let _one = one_at_a_time();
-    let f = run_faulted("daq-corrupt", "corrupt@102", 200_000, 1000);
+/// One bad reply at the 102nd: one fault the driver counts as `counter`, one missed
+/// sample, the outputs safe in the middle of the run, and the run goes on to its end.
+fn one_bad_reply(name: &str, fault: &str, counter: &str) {
+    let _one = one_chain_at_a_time();
+    let f = run_faulted(name, fault, 200_000, 1000);
     assert_eq!(f.out.end, EndReason::Completed);
     assert_eq!(f.out.missed_samples, 1);
     assert_ne!(f.out.io_status_seen & STATUS_DEVICE_FAULT, 0);
     assert!(safe_in_the_middle(&f.log), "{}", f.log);
-    assert!(f.driver.contains("bad_frames: 1"), "{}", f.driver);
+    assert!(f.driver.contains(&format!("{counter}: 1")), "{}", f.driver);
+}
+
+#[test]
+fn a_corrupted_reply_is_a_counted_fault_a_missed_sample_and_a_safe_output() {
+    one_bad_reply("daq-corrupt", "corrupt@102", "bad_frames");
 }
 
 #[test]
 fn a_truncated_reply_is_a_counted_fault_and_a_safe_output() {
-    let _one = one_at_a_time();
-    let f = run_faulted("daq-trunc", "truncate@102", 200_000, 1000);
-    assert_eq!(f.out.end, EndReason::Completed);
-    assert_eq!(f.out.missed_samples, 1);
-    assert_ne!(f.out.io_status_seen & STATUS_DEVICE_FAULT, 0);
-    assert!(safe_in_the_middle(&f.log), "{}", f.log);
-    assert!(f.driver.contains("timeouts: 1"), "{}", f.driver);
+    one_bad_reply("daq-trunc", "truncate@102", "timeouts");
 }
 
 #[test]
 fn a_duplicated_reply_is_counted_and_costs_no_sample() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let f = run_faulted("daq-dup", "duplicate@102", 200_000, 1000);
     assert_eq!(f.out.end, EndReason::Completed);
     assert_eq!(f.out.missed_samples, 0);
@@ -200,7 +173,7 @@ fn a_duplicated_reply_is_counted_and_costs_no_sample() {
 
 #[test]
 fn a_stalled_board_costs_samples_goes_safe_and_the_loop_recovers() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let f = run_faulted("daq-stall", "stall@102:1500", 200_000, 1000);
     assert_eq!(f.out.end, EndReason::Completed);
     assert!(f.out.missed_samples >= 2, "{}", f.out.missed_samples);
@@ -210,7 +183,7 @@ fn a_stalled_board_costs_samples_goes_safe_and_the_loop_recovers() {
 
 #[test]
 fn a_vanished_port_ends_the_run_safe_and_the_next_start_is_refused_at_once() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let rig = rig("daq-vanish");
     let mut chain = DaqChain::start(
         &rig,
@@ -262,7 +235,7 @@ fn us(v: &serde_json::Value) -> f64 {
 /// where neither run lost a sample (a missed sample changes the trajectory).
 #[test]
 fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let fifo = may_use_fifo();
     let prio: &[&str] = if fifo { &["--priority", "70"] } else { &[] };
     let text = experiment(
@@ -347,7 +320,7 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
 /// driver process.
 #[test]
 fn daemon_killed_under_live_outputs_goes_safe_and_a_restarted_daemon_resumes() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let fifo = may_use_fifo();
     let rig = rig("daq-kill");
     let mut chain = DaqChain::start(
@@ -500,7 +473,7 @@ fn safe_after(chain: &DaqChain, t0: u64) -> u64 {
 
 #[test]
 fn sigterm_to_the_driver_under_live_outputs_leaves_them_safe() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let fifo = may_use_fifo();
     let rig = rig("daq-term");
     let mut chain = DaqChain::start(
@@ -521,7 +494,7 @@ fn sigterm_to_the_driver_under_live_outputs_leaves_them_safe() {
 
 #[test]
 fn a_driver_killed_under_live_outputs_is_covered_by_the_board_watchdog() {
-    let _one = one_at_a_time();
+    let _one = one_chain_at_a_time();
     let fifo = may_use_fifo();
     let rig = rig("daq-kill9");
     let mut chain = DaqChain::start(

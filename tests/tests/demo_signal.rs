@@ -7,27 +7,12 @@ use std::time::{Duration, Instant};
 
 use hil_tests::*;
 
-const EXPERIMENT: &str = r#"
-name = "demo-sigint"
-mode = "realtime"
-rate_hz = 1000.0
-duration_s = 60.0
-on_missed_sample = "hold"
-peer_lost_after = 100000
-reply_timeout_fraction = 0.9
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-inverse = "nano-op65"
-"#;
+fn experiment() -> String {
+    PiFfSine::new("demo-sigint", "realtime", 1000.0, 60.0)
+        .kp(0.0)
+        .set(SLOW_REALTIME)
+        .text()
+}
 
 /// Processes whose command line names `rig`.
 fn processes_on(rig: &str) -> Vec<String> {
@@ -51,7 +36,7 @@ fn ctrl_c_on_demo_stops_the_run_prints_the_summary_and_exits_nonzero() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let exp = dir.join("exp.toml");
-    std::fs::write(&exp, EXPERIMENT).unwrap();
+    std::fs::write(&exp, experiment()).unwrap();
     let runs = dir.join("runs");
     // A process group of its own, as a shell's foreground job has.
     let demo = Command::new(hil_binary())

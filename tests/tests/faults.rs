@@ -1,5 +1,4 @@
 //! Faults across processes: the simulator killed with SIGKILL in the middle of a run.
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hil_tests::*;
@@ -8,30 +7,13 @@ use hil_tests::*;
 /// runs use integral action and feedforward only.
 fn experiment(mode: &str, rate: f64, fallback: &str, timeout_line: &str) -> String {
     let kp = if rate >= 50_000.0 { 3.0 } else { 0.0 };
-    format!(
-        r#"
-name = "kill-peer-{mode}"
-mode = "{mode}"
-rate_hz = {rate:.1}
-duration_s = 30.0
-on_missed_sample = "{fallback}"
-peer_lost_after = 5
-{timeout_line}
-[limits]
-safe_output = 0.5
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = {kp:.1}
-ki = 50.0
-inverse = "nano-op65"
-"#
-    )
+    PiFfSine::new(&format!("kill-peer-{mode}"), mode, rate, 30.0)
+        .kp(kp)
+        .safe_output(0.5)
+        .set(format!(
+            "on_missed_sample = \"{fallback}\"\npeer_lost_after = 5\n{timeout_line}"
+        ))
+        .text()
 }
 
 /// Starts `hil daemon --once`, kills the simulator after `after`, and returns the
@@ -60,17 +42,7 @@ fn kill_peer_during(
         println!("daemon without real-time: not privileged");
         args.push("--no-rt");
     }
-    let daemon = Command::new(hil_binary())
-        .args(&args)
-        .arg("--output-dir")
-        .arg(&dir)
-        .arg("--once")
-        .arg(&exp_path)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let daemon = daemon_once(&args[1..], &dir, &exp_path).spawn().unwrap();
     std::thread::sleep(Duration::from_millis(1500));
     let killed_at = Instant::now();
     sim.kill9();

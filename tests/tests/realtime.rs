@@ -12,30 +12,17 @@ use hil_tests::*;
 
 fn experiment(mode: &str, freq: f64, rate_hz: f64, kp: f64) -> String {
     let duration = 1.2f64.max(3.0 / freq) + 2.0 / freq;
-    format!(
-        r#"name = "rt-vs-lockstep-{freq}hz-{mode}"
-mode = "{mode}"
-rate_hz = {rate_hz:.1}
-duration_s = {duration}
-on_missed_sample = "hold"
-peer_lost_after = 5000
-[evaluation]
-last_periods = 2.0
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = {freq:.1}
-[controller]
-kind = "pi-ff"
-kp = {kp:.1}
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#
+    PiFfSine::new(
+        &format!("rt-vs-lockstep-{freq}hz-{mode}"),
+        mode,
+        rate_hz,
+        duration,
     )
+    .kp(kp)
+    .frequency(freq)
+    .set("on_missed_sample = \"hold\"\npeer_lost_after = 5000")
+    .evaluate("last_periods = 2.0")
+    .text()
 }
 
 fn newest_run(runs: &std::path::Path) -> std::path::PathBuf {

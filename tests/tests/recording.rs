@@ -2,7 +2,7 @@
 //! read back (in Rust, and in Python with numpy and pandas where they are installed) and
 //! checked against the run's summary; Ctrl-C and SIGKILL in the middle of a run.
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use hil_recorder::{
@@ -13,30 +13,10 @@ use hil_tests::*;
 /// A lockstep run of `seconds` at 200 kHz (lockstep runs as fast as the two processes
 /// can exchange frames, so this takes about as many wall seconds as it simulates).
 fn lockstep(name: &str, seconds: f64) -> String {
-    format!(
-        r#"
-name = "{name}"
-mode = "lockstep"
-rate_hz = 200000.0
-duration_s = {seconds:.1}
-seed = 7
-[evaluation]
-skip_s = 0.2
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 3.0
-ki = 50.0
-g = 1.0
-inverse = "nano-op65"
-"#
-    )
+    PiFfSine::new(name, "lockstep", 200_000.0, seconds)
+        .set("seed = 7")
+        .evaluate("skip_s = 0.2")
+        .text()
 }
 
 struct Rig {
@@ -72,18 +52,14 @@ impl Rig {
                 .replace("csv_max_cycles = 100000", "csv_max_cycles = 100000000"),
         )
         .unwrap();
-        Command::new(hil_binary())
-            .args(["daemon", "--no-rt", "--rig", &self.name, "--config"])
-            .arg(&cfg)
-            .arg("--output-dir")
-            .arg(self.dir.join("runs"))
-            .arg("--once")
-            .arg(&exp)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
+        let cfg = cfg.to_string_lossy();
+        daemon_once(
+            &["--no-rt", "--rig", &self.name, "--config", &cfg],
+            &self.dir.join("runs"),
+            &exp,
+        )
+        .spawn()
+        .unwrap()
     }
 
     /// The one run directory under `runs/`, once it exists; fails with the daemon's

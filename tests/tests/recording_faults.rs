@@ -12,30 +12,11 @@ use hil_tests::*;
 /// A realtime run at 1 kHz: slow enough to fill a disk on cue, small enough (8000
 /// records, about 2.3 MB with CSV and margin) to pass the disk check on 4 MB.
 fn run_1khz(name: &str, seconds: f64) -> String {
-    format!(
-        r#"
-name = "{name}"
-mode = "realtime"
-rate_hz = 1000.0
-duration_s = {seconds:.1}
-on_missed_sample = "hold"
-peer_lost_after = 100000
-reply_timeout_fraction = 0.9
-[limits]
-safe_output = 0.5
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-inverse = "nano-op65"
-"#
-    )
+    PiFfSine::new(name, "realtime", 1000.0, seconds)
+        .kp(0.0)
+        .safe_output(0.5)
+        .set(SLOW_REALTIME)
+        .text()
 }
 
 fn daemon_once(rig: &str, out: &Path, state: &Path, exp: &Path, config: Option<&Path>) -> Child {

@@ -10,29 +10,10 @@ use hil_tests::*;
 /// submission arrives while it runs. Lenient on misses, since twenty clients start at
 /// once on this machine's two cores.
 fn long_run(name: &str) -> String {
-    format!(
-        r#"
-name = "{name}"
-mode = "realtime"
-rate_hz = 1000.0
-duration_s = 60.0
-on_missed_sample = "hold"
-peer_lost_after = 100000
-reply_timeout_fraction = 0.9
-[limits]
-output_min = -20.0
-output_max = 150.0
-[reference]
-kind = "sine"
-amplitude = 25.0
-frequency = 10.0
-[controller]
-kind = "pi-ff"
-kp = 0.0
-ki = 50.0
-inverse = "nano-op65"
-"#
-    )
+    PiFfSine::new(name, "realtime", 1000.0, 60.0)
+        .kp(0.0)
+        .set(SLOW_REALTIME)
+        .text()
 }
 
 #[test]
