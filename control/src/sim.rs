@@ -5,7 +5,7 @@
 //! second input channel.
 
 use crate::error::ParamError;
-use crate::reference::Reference;
+use crate::reference::{RefSample, Reference};
 use crate::{Controller, CycleInput, Plant};
 
 /// What happened at one sample.
@@ -30,6 +30,31 @@ impl Sample {
     pub fn error(&self) -> f64 {
         self.r - self.y_true
     }
+}
+
+/// One sample of the loop: measure y, offer the plant's true velocity if it has one, step
+/// the controller at `t` with reference `rs`, hold u on the plant for one period. Returns
+/// `(y, u)`. Allocation-free, so tests of the real-time rules can run it.
+#[inline]
+pub fn loop_step<P: Plant + ?Sized, C: Controller + ?Sized>(
+    plant: &mut P,
+    controller: &mut C,
+    rs: &RefSample,
+    t: f64,
+) -> (f64, f64) {
+    let y = plant.measure();
+    if let Some(v) = plant.true_velocity() {
+        controller.velocity(v);
+    }
+    let u = controller.step(&CycleInput {
+        t,
+        r: rs.r,
+        r_dot: rs.r_dot,
+        r_ddot: rs.r_ddot,
+        y,
+    });
+    plant.step(u);
+    (y, u)
 }
 
 /// Runs `n_samples` cycles, calling `on_sample` after each. Fails without running if the
@@ -58,19 +83,7 @@ pub fn run(
         let t = k as f64 * ts;
         let rs = reference.eval(t);
         let y_true = plant.true_output();
-        let y = plant.measure();
-        // What plant-sim sends as its second input channel.
-        if let Some(v) = plant.true_velocity() {
-            controller.velocity(v);
-        }
-        let u = controller.step(&CycleInput {
-            t,
-            r: rs.r,
-            r_dot: rs.r_dot,
-            r_ddot: rs.r_ddot,
-            y,
-        });
-        plant.step(u);
+        let (y, u) = loop_step(plant, controller, &rs, t);
         on_sample(&Sample {
             k,
             t,

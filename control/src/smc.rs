@@ -441,18 +441,7 @@ mod tests {
         let mut k = 0;
         let mut ctrl_plant = |plant: &mut dyn Plant, c: &mut Smc| {
             let rs = r.eval(k as f64 * ts);
-            if let Some(v) = plant.true_velocity() {
-                c.velocity(v);
-            }
-            let y = plant.measure();
-            let u = c.step(&CycleInput {
-                t: k as f64 * ts,
-                r: rs.r,
-                r_dot: rs.r_dot,
-                r_ddot: rs.r_ddot,
-                y,
-            });
-            plant.step(u);
+            let (y, _) = crate::sim::loop_step(plant, c, &rs, k as f64 * ts);
             k += 1;
             rs.r - y
         };

@@ -7,6 +7,7 @@ use hil_control::pi_ff::{Integrator, PiFf, PiFfParams};
 use hil_control::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
 use hil_control::reference::Reference;
 use hil_control::rng::Rng;
+use hil_control::sim::loop_step;
 use hil_control::sim::{run, run_trace};
 use hil_control::spec::{ControllerSpec, PlantSpec};
 use hil_control::{Controller, CycleInput, Plant};
@@ -57,15 +58,7 @@ fn retune_in_the_loop_is_bumpless() {
     let step = |plant: &mut dyn Plant, c: &mut PiFf, k: usize| {
         let t = k as f64 * TS;
         let rs = r.eval(t);
-        let y = plant.measure();
-        let u = c.step(&CycleInput {
-            t,
-            r: rs.r,
-            r_dot: rs.r_dot,
-            r_ddot: rs.r_ddot,
-            y,
-        });
-        plant.step(u);
+        loop_step(plant, c, &rs, t);
         c.last_u_d()
     };
     for k in 0..31_250 {

@@ -8,6 +8,7 @@ use hil_control::hysteresis::PiInverse;
 use hil_control::plant::{nano_op65, nano_op65_hysteresis, NanoOp65Options};
 use hil_control::reference::Reference;
 use hil_control::rng::Rng;
+use hil_control::sim::loop_step;
 use hil_control::sim::run_trace;
 use hil_control::spec::{ControllerSpec, PlantSpec};
 use hil_control::{Controller, CycleInput, Plant};
@@ -153,19 +154,8 @@ fn every_controller_and_plant_steps_without_allocating() {
             let rs = r.eval(t);
             for (i, c) in ctrls.iter_mut().enumerate() {
                 let p = &mut plants[i % PLANTS.len()];
-                let y = p.measure();
-                if let Some(v) = p.true_velocity() {
-                    c.velocity(v);
-                }
-                let u = c.step(&CycleInput {
-                    t,
-                    r: rs.r,
-                    r_dot: rs.r_dot,
-                    r_ddot: rs.r_ddot,
-                    y,
-                });
+                let (_, u) = loop_step(&mut **p, &mut *c, &rs, t);
                 c.applied(u);
-                p.step(u);
                 sink += p.true_output() + u;
             }
         }
@@ -254,7 +244,7 @@ fn h_infinity_feedforward_change_in_the_loop_is_bumpless() {
     assert!(typical < 0.1, "{typical}");
 }
 
-// --- Hwang, Jan & Chen: controllers and plant identified at T_c = 0.8 ms only ---
+// Hwang, Jan & Chen: controllers and plant identified at T_c = 0.8 ms only.
 
 use hil_control::hwang::dvsc::DvscParams;
 use hil_control::hwang::forward::ForwardParams;
@@ -356,16 +346,8 @@ fn hwang_controllers_and_plant_step_without_allocating() {
             let t = k as f64 * TC;
             let rs = r.eval(t);
             for (c, p) in ctrls.iter_mut().zip(plants.iter_mut()) {
-                let y = p.measure();
-                let u = c.step(&CycleInput {
-                    t,
-                    r: rs.r,
-                    r_dot: rs.r_dot,
-                    r_ddot: rs.r_ddot,
-                    y,
-                });
+                let (_, u) = loop_step(&mut **p, &mut *c, &rs, t);
                 c.applied(u);
-                p.step(u);
                 sink += p.true_output() + u;
             }
         }
@@ -416,15 +398,7 @@ fn ivsc_retune_in_the_loop_is_bumpless() {
     let r = Reference::sine(4.0, 10.0, 0.0, 0.0).unwrap();
     let step = |plant: &mut dyn Plant, c: &mut Ivsc, k: usize| {
         let rs = r.eval(k as f64 * TC);
-        let y = plant.measure();
-        let u = c.step(&CycleInput {
-            t: k as f64 * TC,
-            r: rs.r,
-            r_dot: rs.r_dot,
-            r_ddot: rs.r_ddot,
-            y,
-        });
-        plant.step(u);
+        let (_, u) = loop_step(&mut *plant, &mut *c, &rs, k as f64 * TC);
         u
     };
     let switch = 1250 + 10; // 1 s (an upward zero crossing) plus 8 ms
@@ -450,7 +424,6 @@ fn ivsc_retune_in_the_loop_is_bumpless() {
         us[switch - 1]
     );
 }
-// --- end Hwang ---
 
 #[test]
 fn smc_retune_in_the_loop_is_bumpless() {
@@ -471,15 +444,7 @@ fn smc_retune_in_the_loop_is_bumpless() {
     let mut s = Vec::new();
     let step = |plant: &mut dyn Plant, c: &mut Smc, k: usize| {
         let rs = r.eval(k as f64 * ts);
-        let y = plant.measure();
-        let u = c.step(&CycleInput {
-            t: k as f64 * ts,
-            r: rs.r,
-            r_dot: rs.r_dot,
-            r_ddot: rs.r_ddot,
-            y,
-        });
-        plant.step(u);
+        loop_step(&mut *plant, &mut *c, &rs, k as f64 * ts);
         (c.last_u_d(), c.sliding_variable())
     };
     let switch = 20_000;

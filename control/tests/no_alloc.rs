@@ -2,8 +2,9 @@
 //! project's counting allocator over 100 000+ cycles (counted per thread, so the test
 //! harness's other threads do not interfere).
 
+use hil_control::sim::loop_step;
 use hil_control::spec::{ControllerSpec, PlantSpec, ReferenceSpec};
-use hil_control::{Controller, CycleInput, Plant};
+use hil_control::{Controller, Plant};
 use hil_test_support::alloc_counter::{count_in_this_thread, is_installed, CountingAllocator};
 
 #[global_allocator]
@@ -74,19 +75,8 @@ fn steps_and_eval_do_not_allocate() {
             for (i, c) in ctrls.iter_mut().enumerate() {
                 let p = &mut plants[i];
                 let rs = refs[i % refs.len()].eval(t);
-                let y = p.measure();
-                if let Some(v) = p.true_velocity() {
-                    c.velocity(v);
-                }
-                let u = c.step(&CycleInput {
-                    t,
-                    r: rs.r,
-                    r_dot: rs.r_dot,
-                    r_ddot: rs.r_ddot,
-                    y,
-                });
+                let (_, u) = loop_step(&mut **p, &mut *c, &rs, t);
                 c.applied(u);
-                p.step(u);
                 sink += p.true_output();
             }
         }
@@ -96,7 +86,7 @@ fn steps_and_eval_do_not_allocate() {
     assert!(counts.is_zero(), "{counts:?} in {STEPS} cycles");
 }
 
-// --- Hwang, Jan & Chen: identified at T_c = 0.8 ms only, so stepped at that period ---
+// Hwang, Jan & Chen: identified at T_c = 0.8 ms only, so stepped at that period.
 #[test]
 fn hwang_steps_do_not_allocate() {
     use hil_control::hwang::model::TC;
@@ -129,16 +119,8 @@ fn hwang_steps_do_not_allocate() {
             let t = k as f64 * TC;
             for (i, (c, p)) in ctrls.iter_mut().zip(plants.iter_mut()).enumerate() {
                 let rs = refs[i % refs.len()].eval(t);
-                let y = p.measure();
-                let u = c.step(&CycleInput {
-                    t,
-                    r: rs.r,
-                    r_dot: rs.r_dot,
-                    r_ddot: rs.r_ddot,
-                    y,
-                });
+                let (_, u) = loop_step(&mut **p, &mut *c, &rs, t);
                 c.applied(u);
-                p.step(u);
                 sink += p.true_output();
             }
         }
@@ -147,4 +129,3 @@ fn hwang_steps_do_not_allocate() {
     assert!(sink.is_finite());
     assert!(counts.is_zero(), "{counts:?} in {STEPS} cycles");
 }
-// --- end Hwang ---

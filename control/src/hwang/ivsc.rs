@@ -156,15 +156,7 @@ mod tests {
         let mut worst: f64 = 0.0;
         for k in 0..2000 {
             let rs = r.eval(k as f64 * TC);
-            let y = p.measure();
-            let u = c.step(&CycleInput {
-                t: k as f64 * TC,
-                r: rs.r,
-                r_dot: rs.r_dot,
-                r_ddot: rs.r_ddot,
-                y,
-            });
-            p.step(u);
+            let (y, _) = crate::sim::loop_step(&mut p, &mut c, &rs, k as f64 * TC);
             if k > 1000 {
                 worst = worst.max((rs.r - y).abs());
             }
