@@ -69,13 +69,7 @@ pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
 
 fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     let args = Args::parse_from(args);
-    let (text, origin) = match &args.config {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.display().to_string(),
-        ),
-        None => (DEFAULT_DAQ_CONFIG.to_owned(), "built-in default".to_owned()),
-    };
+    let (text, origin) = hil_exchange::config_text(args.config.as_deref(), DEFAULT_DAQ_CONFIG)?;
     let mut config = DaqConfig::parse(&text, &origin)?;
     if let Some(rig) = args.rig.clone() {
         shm_schema::ServiceNames::new(&rig)?;

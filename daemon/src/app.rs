@@ -54,16 +54,7 @@ pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
 
 fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
     let args = Args::parse_from(args);
-    let (text, origin) = match &args.config {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.display().to_string(),
-        ),
-        None => (
-            DEFAULT_DAEMON_CONFIG.to_owned(),
-            "built-in default".to_owned(),
-        ),
-    };
+    let (text, origin) = hil_exchange::config_text(args.config.as_deref(), DEFAULT_DAEMON_CONFIG)?;
     let mut cfg = DaemonConfig::parse(&text, &origin)?;
     if let Some(r) = args.rig {
         shm_schema::ServiceNames::new(&r)?;

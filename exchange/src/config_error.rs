@@ -78,6 +78,26 @@ impl ConfigError {
     }
 }
 
+/// The text of a configuration file and the name its errors give it: the file at `path`,
+/// or `default` (named `built-in default`) when there is none.
+pub fn config_text(
+    path: Option<&std::path::Path>,
+    default: &str,
+) -> Result<(String, String), ConfigError> {
+    match path {
+        Some(p) => {
+            let origin = p.display().to_string();
+            std::fs::read_to_string(p)
+                .map(|t| (t, origin.clone()))
+                .map_err(|e| ConfigError::Read {
+                    origin,
+                    detail: format!("cannot read it: {e}"),
+                })
+        }
+        None => Ok((default.to_owned(), "built-in default".to_owned())),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -95,5 +115,20 @@ mod tests {
         assert_eq!(e.key(), Some("io.safe_output"));
         let e = ConfigError::parse("x.toml", "TOML parse error at line 3\n");
         assert_eq!(e.to_string(), "x.toml: TOML parse error at line 3");
+    }
+
+    #[test]
+    fn config_text_reads_the_file_or_names_the_default() {
+        let (t, o) = config_text(None, "rig = \"a\"").unwrap();
+        assert_eq!(
+            (t.as_str(), o.as_str()),
+            ("rig = \"a\"", "built-in default")
+        );
+        let missing = std::path::Path::new("/nonexistent/daq.toml");
+        let e = config_text(Some(missing), "").unwrap_err().to_string();
+        assert!(
+            e.starts_with("/nonexistent/daq.toml: cannot read it:"),
+            "{e}"
+        );
     }
 }

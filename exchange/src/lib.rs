@@ -21,7 +21,7 @@ mod port;
 mod telemetry;
 mod telemetry_ring;
 
-pub use config_error::ConfigError;
+pub use config_error::{config_text, ConfigError};
 pub use control::{ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
 pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;

@@ -71,16 +71,8 @@ impl Drop for Link {
 
 fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     let args = Args::parse_from(args);
-    let (text, origin) = match &args.config {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.display().to_string(),
-        ),
-        None => (
-            DEFAULT_EMULATOR_CONFIG.to_owned(),
-            "built-in default".into(),
-        ),
-    };
+    let (text, origin) =
+        hil_exchange::config_text(args.config.as_deref(), DEFAULT_EMULATOR_CONFIG)?;
     if args.print_config {
         println!("# from {origin}\n{text}");
         return Ok(());
