@@ -167,11 +167,8 @@ impl FaultLogger {
         let handle = std::thread::Builder::new()
             .name("hil-daq-log".into())
             .spawn(move || {
-                let param = libc::sched_param { sched_priority: 0 };
-                // SAFETY: valid pointer to a live sched_param; failure leaves the policy.
-                unsafe {
-                    libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param)
-                };
+                // A thread inherits the driver's SCHED_FIFO; the log is no real-time work.
+                let _ = hil_rt::set_current_thread_fifo(None);
                 let mut limiter = RateLimiter::new(Duration::from_secs(1));
                 loop {
                     let last = s.load(Ordering::Relaxed);

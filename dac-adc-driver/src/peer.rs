@@ -56,9 +56,7 @@ impl Drop for DaemonWatch {
 fn watch(service: &str, every: Duration, dead: &AtomicBool, stop: &AtomicBool) {
     // Spawned after the driver took SCHED_FIFO, which a thread inherits: file-system
     // listings at real-time priority would compete with the cycle for its core.
-    let param = libc::sched_param { sched_priority: 0 };
-    // SAFETY: valid pointer to a live sched_param; failure leaves the policy unchanged.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param) };
+    let _ = hil_rt::set_current_thread_fifo(None);
     let Ok(node) = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()

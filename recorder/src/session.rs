@@ -221,24 +221,6 @@ impl Recording {
     }
 }
 
-/// A thread inherits its creator's policy and affinity, and the recorder is started from
-/// the SCHED_FIFO cycle thread pinned to the real-time core: undo both.
-fn leave_rt(avoid_cpu: Option<usize>) {
-    // SAFETY: plain syscalls on the calling thread with structs owned here.
-    unsafe {
-        let param = libc::sched_param { sched_priority: 0 };
-        libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_OTHER, &param);
-        let n = libc::sysconf(libc::_SC_NPROCESSORS_ONLN).max(1) as usize;
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        for c in 0..n.min(libc::CPU_SETSIZE as usize) {
-            if Some(c) != avoid_cpu || n == 1 {
-                libc::CPU_SET(c, &mut set);
-            }
-        }
-        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
-}
-
 fn thread_cpu_s() -> f64 {
     // SAFETY: getrusage fills the struct it is given.
     unsafe {
@@ -407,7 +389,9 @@ fn record(
     sh: &Shared,
     ready: mpsc::Sender<()>,
 ) -> Result<RecordingStats, RecorderError> {
-    leave_rt(opts.avoid_cpu);
+    // A thread inherits its creator's policy and affinity, and the recorder is started
+    // from the SCHED_FIFO cycle thread pinned to the real-time core: undo both.
+    hil_rt::leave_rt_core(opts.avoid_cpu);
     // The drain thread's work is tiny (a copy per record) but must not wait behind
     // compilers and the like for a time slice: a higher weight among normal threads.
     // Linux's nice is per thread; without CAP_SYS_NICE this fails and nice stays 0.

@@ -529,17 +529,11 @@ pub fn apply_current_thread(req: &RtRequest) -> Result<RtApplied, RtSetupError> 
     applied.heap_prefaulted_bytes = req.prefault_heap_bytes;
 
     if let Some(p) = req.priority {
-        let param = libc::sched_param { sched_priority: p };
-        // SAFETY: `param` is a valid sched_param; pthread_self() is the live calling thread.
-        let rc =
-            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
-        if rc != 0 {
-            return Err(RtSetupError::Priority {
-                requested: p,
-                errno: Errno::from_raw(rc),
-                hint: priority_hint(p),
-            });
-        }
+        set_current_thread_fifo(Some(p)).map_err(|errno| RtSetupError::Priority {
+            requested: p,
+            errno,
+            hint: priority_hint(p),
+        })?;
         applied.priority = Some(p);
     }
 
@@ -566,7 +560,7 @@ fn priority_hint(p: i32) -> String {
 }
 
 /// Sets the calling thread's policy: SCHED_FIFO at `priority`, or SCHED_OTHER for `None`.
-/// The one place the project changes a thread's policy after its real-time setup.
+/// The one place the project changes a thread's scheduling policy.
 pub fn set_current_thread_fifo(priority: Option<i32>) -> Result<(), Errno> {
     let (policy, prio) = match priority {
         Some(p) => (libc::SCHED_FIFO, p),
