@@ -94,7 +94,7 @@ impl Simulator {
         let ts = frame.period_ns as f64 * 1e-9;
         let mut spec = self.config.plant.clone();
         if frame.seed != 0 {
-            set_seed(&mut spec, frame.seed);
+            spec.set_seed(frame.seed);
         }
         self.actuations = 0;
         self.next_actuation = 0;
@@ -237,16 +237,6 @@ fn plant_name(spec: &PlantSpec) -> String {
         .ok()
         .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_owned))
         .unwrap_or_else(|| "plant".to_owned())
-}
-
-fn set_seed(spec: &mut PlantSpec, seed: u64) {
-    if let Ok(toml::Value::Table(mut t)) = toml::Value::try_from(&*spec) {
-        // A plant without a seed (no noise source) rejects the key and stays as it is.
-        t.insert("seed".into(), toml::Value::Integer(seed as i64));
-        if let Ok(with_seed) = toml::Value::Table(t).try_into::<PlantSpec>() {
-            *spec = with_seed;
-        }
-    }
 }
 
 #[cfg(test)]

@@ -257,7 +257,7 @@ impl Board {
         }
         let mut spec = self.plant_spec.clone();
         if cmd.seed != 0 {
-            set_seed(&mut spec, cmd.seed);
+            spec.set_seed(cmd.seed);
         }
         self.plant = Some(spec.build(cmd.period_ns as f64 * 1e-9).map_err(|_| ())?);
         self.safe_uv = cmd.outputs;
@@ -265,16 +265,6 @@ impl Board {
         self.cycle = 0;
         self.go_safe();
         Ok(())
-    }
-}
-
-// As plant-sim does it: through the spec's serde form, so any plant kind with a seed works.
-fn set_seed(spec: &mut PlantSpec, seed: u64) {
-    if let Ok(toml::Value::Table(mut t)) = toml::Value::try_from(&*spec) {
-        t.insert("seed".into(), toml::Value::Integer(seed as i64));
-        if let Ok(with_seed) = toml::Value::Table(t).try_into::<PlantSpec>() {
-            *spec = with_seed;
-        }
     }
 }
 
