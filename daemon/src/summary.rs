@@ -106,15 +106,28 @@ pub struct RunSummary {
     pub experiment_text: String,
 }
 
-/// Creates a fresh run directory under `root`: `<root>/<experiment>-<unix ms>`.
+/// Creates a fresh run directory under `root`: `<root>/<experiment>-<UTC start>`, e.g.
+/// `runs/pi-10hz-20261217T091203.123Z`.
 pub fn create_run_dir(root: &Path, experiment: &str) -> std::io::Result<PathBuf> {
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_millis())
-        .unwrap_or(0);
-    let dir = root.join(format!("{experiment}-{stamp}"));
-    std::fs::create_dir_all(&dir)?;
-    Ok(dir)
+    let stamp = hil_recorder::StartTime::now().compact();
+    std::fs::create_dir_all(root)?;
+    // Two runs of one experiment within a millisecond get -2, -3, … rather than one dir.
+    for n in 1..1000 {
+        let name = if n == 1 {
+            format!("{experiment}-{stamp}")
+        } else {
+            format!("{experiment}-{stamp}-{n}")
+        };
+        let dir = root.join(name);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::other(format!(
+        "1000 run directories of {experiment} at {stamp} already exist"
+    )))
 }
 
 /// Where a summary goes when its run directory cannot take it (disk full, read-only):
@@ -238,7 +251,7 @@ impl RunSummary {
     }
 
     /// Writes `summary.json` and the histograms into a fresh directory under `root`
-    /// (`<root>/<experiment>-<unix seconds>`); returns the directory.
+    /// (see [`create_run_dir`]); returns the directory.
     pub fn write(&mut self, outcome: &RunOutcome, root: &Path) -> std::io::Result<PathBuf> {
         let dir = create_run_dir(root, &self.experiment)?;
         self.write_in(outcome, &dir)?;
@@ -272,10 +285,7 @@ impl RunSummary {
     pub fn write_fallback(&self) -> std::io::Result<PathBuf> {
         let dir = fallback_dir();
         make_private_dir(&dir)?;
-        let stamp = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_millis())
-            .unwrap_or(0);
+        let stamp = hil_recorder::StartTime::now().compact();
         let path = dir.join(format!("{}-{stamp}.summary.json", self.experiment));
         let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
         std::fs::write(&path, json + "\n")?;

@@ -97,6 +97,12 @@ impl StartTime {
             .map_or(0, |d| d.as_millis() as u64)
     }
 
+    /// ISO 8601 basic format, UTC, ms resolution, e.g. `20261217T091203.123Z`: sorts by
+    /// time and has no `:` (which some file systems and tools refuse in names).
+    pub fn compact(&self) -> String {
+        self.iso8601().replace(['-', ':'], "")
+    }
+
     /// ISO 8601, UTC, ms resolution.
     pub fn iso8601(&self) -> String {
         let ms = self.unix_ms();
