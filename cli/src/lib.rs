@@ -24,8 +24,8 @@ mod report;
 #[derive(Parser, Debug)]
 #[command(name = "hil", version, about = "piezo-hil client")]
 struct Cli {
-    /// Rig to talk to.
-    #[arg(long, global = true, default_value = shm_schema::DEFAULT_RIG)]
+    /// Rig to talk to; `HIL_RIG` in the environment sets it for a whole shell.
+    #[arg(long, global = true, env = "HIL_RIG", default_value = shm_schema::DEFAULT_RIG)]
     rig: String,
     #[command(subcommand)]
     cmd: Cmd,
@@ -371,19 +371,34 @@ fn submit(
     if tty {
         eprintln!();
     }
-    println!("{}", summary.report());
+    // With --json, stdout carries the JSON alone (a program reads it); people get the
+    // report on stderr.
+    let say = |line: &str| {
+        if json {
+            eprintln!("{line}");
+        } else {
+            println!("{line}");
+        }
+    };
+    say(&summary.report());
     if let Some(d) = extra["output_dir"].as_str() {
-        println!("results written to {d}");
+        say(&format!("results written to {d}"));
     }
     let write_error = extra["write_error"].as_str();
     if let Some(e) = write_error {
-        println!("RESULTS NOT WRITTEN: {e}");
+        say(&format!("RESULTS NOT WRITTEN: {e}"));
     }
     if let Some(f) = extra["summary_saved_at"].as_str() {
-        println!("summary saved at {f}");
+        say(&format!("summary saved at {f}"));
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        let mut v = serde_json::to_value(&summary)?;
+        for key in ["output_dir", "write_error", "summary_saved_at"] {
+            if !extra[key].is_null() {
+                v[key] = extra[key].clone();
+            }
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
     }
     let code = if summary.fault {
         2

@@ -38,10 +38,14 @@ fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
         .collect();
     let mut clients: Vec<Option<std::process::Child>> = files
         .iter()
-        .map(|f| {
+        .enumerate()
+        .map(|(i, f)| {
+            // Every other client asks for JSON: its stdout must then be JSON alone.
+            let json: &[&str] = if i % 2 == 1 { &["--json"] } else { &[] };
             Some(
                 Command::new(hil_binary())
                     .args(["--rig", &rig, "run"])
+                    .args(json)
                     .arg(f)
                     .stdin(Stdio::null())
                     .stdout(Stdio::piped())
@@ -108,11 +112,26 @@ fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
             ran += 1;
             assert_eq!(i, winner);
             // Its own experiment's summary, and no other's.
+            let report = if i % 2 == 1 {
+                let v: serde_json::Value = serde_json::from_str(&stdout)
+                    .unwrap_or_else(|e| panic!("--json gave more than JSON ({e}):\n{stdout}"));
+                assert_eq!(v["experiment"], names[i].as_str(), "{v}");
+                assert_eq!(v["end"]["reason"], "stopped", "{v}");
+                let dir = v["output_dir"].as_str().expect("output_dir in the JSON");
+                assert!(
+                    std::path::Path::new(dir).join("summary.json").is_file(),
+                    "{dir}"
+                );
+                stderr.to_string()
+            } else {
+                stdout.to_string()
+            };
             assert!(
-                stdout.contains(&format!("experiment {} (", names[i])),
-                "client {i} printed another run's summary:\n{stdout}"
+                report.contains(&format!("experiment {} (", names[i])),
+                "client {i} printed another run's summary:\n{report}"
             );
-            assert!(stdout.contains("stopped on request"), "{stdout}");
+            assert!(report.contains("stopped on request"), "{report}");
+            assert!(report.contains("results written to "), "{report}");
         } else {
             refused += 1;
             assert!(
