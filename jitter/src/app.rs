@@ -505,12 +505,19 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
             for (d, l) in dists.iter_mut().zip(&labels) {
                 d.label = l.clone();
             }
-            for d in dists.iter().filter(|d| d.percentiles.count == 0) {
-                eprintln!(
-                    "hil-jitter report: {} ({}) has no samples",
-                    d.label,
-                    d.source.display()
-                );
+            // A table of zeros reads as a perfect result: refuse it.
+            let empty: Vec<String> = dists
+                .iter()
+                .filter(|d| d.percentiles.count == 0)
+                .map(|d| format!("{} ({})", d.label, d.source.display()))
+                .collect();
+            if !empty.is_empty() {
+                let hint = if metric == "wake_latency" {
+                    " (a lockstep run never waits for a deadline: try --metric exchange)"
+                } else {
+                    ""
+                };
+                bail!("no {metric} samples in {}{hint}", empty.join(", "));
             }
             let cols: Vec<_> = dists
                 .iter()
