@@ -24,11 +24,13 @@
 pub mod bouc_wen;
 pub mod chen_add;
 pub mod error;
+pub mod excitation;
 pub mod h_infinity;
 pub mod hwang;
 pub mod hysteresis;
 pub mod linear;
 pub mod metrics;
+pub mod open_loop;
 pub mod pi_ff;
 pub mod pid;
 pub mod plant;

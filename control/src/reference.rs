@@ -40,6 +40,9 @@ pub enum Waveform {
     Sawtooth,
     /// Constant `offset` (amplitude ignored).
     Constant,
+    /// An identification signal, precomputed; the reference's amplitude, frequency and
+    /// phase are ignored, its offset is added.
+    Excitation(crate::excitation::Excitation),
 }
 
 /// `r(t) = offset + amplitude · shape(2π·frequency·t + phase)`.
@@ -103,6 +106,11 @@ impl Reference {
         Self::new(Waveform::Constant, 0.0, 0.0, value, 0.0)
     }
 
+    /// An excitation signal around `offset`.
+    pub fn excitation(e: crate::excitation::Excitation, offset: f64) -> Result<Self, ParamError> {
+        Self::new(Waveform::Excitation(e), 0.0, 0.0, offset, 0.0)
+    }
+
     /// The waveform.
     pub fn waveform(&self) -> &Waveform {
         &self.waveform
@@ -119,6 +127,7 @@ impl Reference {
                 .reduce(f64::min)
                 .unwrap_or(0.0),
             Waveform::Constant => 0.0,
+            Waveform::Excitation(e) => e.frequency(),
             _ => self.frequency,
         }
     }
@@ -161,6 +170,10 @@ impl Reference {
                 (a * (2.0 * p - 1.0), 2.0 * a * self.frequency, 0.0)
             }
             Waveform::Constant => (0.0, 0.0, 0.0),
+            Waveform::Excitation(e) => {
+                let s = e.eval(t);
+                (s.r, s.r_dot, s.r_ddot)
+            }
         };
         RefSample {
             r: r + self.offset,

@@ -27,11 +27,12 @@ fn controller_variant(s: &ControllerSpec) -> usize {
         ControllerSpec::Pid(_) => 3,
         ControllerSpec::Smc(_) => 4,
         ControllerSpec::ChenAdd(_) => 5,
+        ControllerSpec::OpenLoop(_) => 6,
         // Hwang's controllers exist only at T_c = 0.8 ms: covered by HWANG_CONTROLLERS.
         ControllerSpec::HwangForward(_) | ControllerSpec::Ivsc(_) => HWANG,
     }
 }
-const CONTROLLER_VARIANTS: usize = 6;
+const CONTROLLER_VARIANTS: usize = 7;
 /// Marks variants tested in the Hwang block below, at their own sample period.
 const HWANG: usize = usize::MAX;
 
@@ -62,6 +63,7 @@ const CONTROLLERS: &[&str] = &[
     "kind = \"smc\"\nequivalent_control = false\ninverse = \"none\"",
     "kind = \"chen-add\"\noutput_min = -112.5\noutput_max = 112.5",
     "kind = \"chen-add\"\ndiscretisation = \"zoh\"",
+    "kind = \"open-loop\"\ninverse = \"nano-op65\"\noutput_min = -8.0\noutput_max = 8.0",
 ];
 
 const PLANTS: &[&str] = &[

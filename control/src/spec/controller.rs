@@ -36,6 +36,22 @@ pub enum ControllerSpec {
     Smc(SmcSpec),
     /// Chen et al. (55)–(59): almost-disturbance-decoupling controller, SI units.
     ChenAdd(ChenAddSpec),
+    /// No feedback: `u` is the reference (through an optional inverse), for driving and
+    /// identifying a stage.
+    OpenLoop(OpenLoopSpec),
+}
+
+/// Parameters of the `open-loop` controller: `u = r`, or `u = Γ⁻¹[r]` with `inverse`,
+/// through the optional output limits.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OpenLoopSpec {
+    /// Hysteresis inverse applied to the reference; none: `u = r`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inverse: Option<InverseSpec>,
+    /// Output limits: `output_min`, `output_max`, `slew_limit`.
+    #[serde(flatten)]
+    pub limits: OutputLimits,
 }
 
 fn pid_default() -> PidParams {
@@ -571,6 +587,14 @@ impl ControllerSpec {
             }
             Self::Smc(s) => s.build(ts),
             Self::ChenAdd(s) => s.build(ts),
+            Self::OpenLoop(s) => {
+                let inverse = build_inverse(s.inverse.as_ref())?;
+                let limits = s.limits.build()?;
+                Ok(limited(
+                    crate::open_loop::OpenLoop::new(ts, inverse)?,
+                    limits,
+                ))
+            }
         }
     }
 }
