@@ -261,8 +261,9 @@ pub fn remove_zero_order_hold(points: &[FrfPoint], rate: f64) -> Vec<FrfPoint> {
 }
 
 /// Where the magnitude peaks, if it peaks inside the measured band by more than 0.5 dB
-/// over the lowest frequency: `(frequency Hz, magnitude dB)`, refined by a parabola
-/// through the peak and its neighbours in log frequency.
+/// over the lowest frequency: `(frequency Hz, magnitude dB)`. Refined by fitting
+/// `1/|H|²` as a quadratic in `ω²` through the peak and its neighbours, which is exact for
+/// a second-order resonance and so does not need a dense sweep.
 pub fn resonance(points: &[FrfPoint]) -> Option<(f64, f64)> {
     if points.len() < 3 {
         return None;
@@ -272,19 +273,23 @@ pub fn resonance(points: &[FrfPoint]) -> Option<(f64, f64)> {
     if i == 0 || i + 1 == db.len() || db[i] < db[0] + 0.5 {
         return None;
     }
-    let x: Vec<f64> = (i - 1..=i + 1).map(|j| points[j].frequency.ln()).collect();
-    let y = &db[i - 1..=i + 1];
-    // Vertex of the parabola through three points.
+    let x: Vec<f64> = (i - 1..=i + 1)
+        .map(|j| points[j].frequency.powi(2))
+        .collect();
+    let y: Vec<f64> = (i - 1..=i + 1)
+        .map(|j| 1.0 / points[j].h.norm_sqr())
+        .collect();
     let d1 = (y[1] - y[0]) / (x[1] - x[0]);
     let d2 = (y[2] - y[1]) / (x[2] - x[1]);
     let a = (d2 - d1) / (x[2] - x[0]);
-    if a >= 0.0 {
+    let b = d1 - a * (x[0] + x[1]);
+    let c = y[0] - a * x[0] * x[0] - b * x[0];
+    let xv = -b / (2.0 * a);
+    let yv = c - b * b / (4.0 * a);
+    if a <= 0.0 || yv <= 0.0 || !(x[0]..=x[2]).contains(&xv) {
         return Some((points[i].frequency, db[i]));
     }
-    let b = d1 - a * (x[0] + x[1]);
-    let xv = -b / (2.0 * a);
-    let c = y[0] - a * x[0] * x[0] - b * x[0];
-    Some((xv.exp(), a * xv * xv + b * xv + c))
+    Some((xv.sqrt(), -10.0 * yv.log10()))
 }
 
 /// The first frequency where the magnitude falls 3 dB below its value at the lowest
