@@ -17,6 +17,8 @@ use hil_daemon::summary::RunSummary;
 use hil_exchange::{ControlClient, Endpoint};
 use shm_schema::*;
 
+pub mod freqresp;
+pub mod identify;
 mod report;
 
 #[derive(Parser, Debug)]
@@ -91,6 +93,10 @@ enum Cmd {
     },
     /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
     Report(report::ReportArgs),
+    /// Frequency response of a stepped-sine or broadband run: CSV and Bode plots.
+    Freqresp(freqresp::FreqrespArgs),
+    /// Hysteresis and dynamics models from recorded excitation runs.
+    Identify(identify::IdentifyArgs),
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -217,6 +223,13 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         Cmd::Stop => simple(rig, CONTROL_STOP),
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
         Cmd::Report(args) => report::report(args),
+        Cmd::Identify(args) => identify::identify(args),
+        Cmd::Freqresp(args) => freqresp::freqresp(args, |exp| {
+            let ep = Endpoint::new(rig, &client_name())?;
+            let done = submit(&ep, &read(exp)?, false, hil_rt::shutdown::install()?)?;
+            done.output_dir
+                .ok_or_else(|| anyhow!("the daemon wrote no results for the run"))
+        }),
         Cmd::DefaultExperiment => {
             print!("{DEFAULT_EXPERIMENT}");
             Ok(0)
@@ -291,6 +304,8 @@ struct Submitted {
     code: i32,
     /// Whether this client stopped the run on a signal (Ctrl-C).
     interrupted: bool,
+    /// Where the daemon wrote the run's results.
+    output_dir: Option<PathBuf>,
 }
 
 /// Submits `text` to the daemon (validated and started in one request), follows that
@@ -393,6 +408,7 @@ fn submit(
     Ok(Submitted {
         code,
         interrupted: stop_sent,
+        output_dir: extra["output_dir"].as_str().map(PathBuf::from),
     })
 }
 
