@@ -227,7 +227,7 @@ fn loop_plots(out: &Path, fit: &PiFit) -> Result<Vec<PathBuf>> {
         Axis::linear("sample"),
         Axis::linear("y − model").range(-1.05 * top, 1.05 * top),
     )
-    .with(Series::line("residual", k, pick(&resid)));
+    .with(Series::points("residual", k, pick(&resid)));
     files.extend(chart.write(&out.join("loop-residual"))?);
     Ok(files)
 }

@@ -14,7 +14,7 @@ use crate::IdentifyError;
 pub enum Thresholds {
     /// Exactly these (strictly increasing from 0), in the fit's convention.
     Given(Vec<f64>),
-    /// `n` thresholds spread evenly over the largest swing of the input, from 0.
+    /// `n` thresholds spread evenly over 90 % of the input's largest swing, from 0.
     Spread(usize),
 }
 
@@ -215,10 +215,11 @@ pub fn fit_pi(input: &[f64], output: &[f64], opts: &PiFitOptions) -> Result<PiFi
             r.clone()
         }
         Thresholds::Spread(n) => {
-            // Full widths evenly over the swing; the convention turns them into thresholds.
+            // Full widths evenly over 90 % of the swing, so even the widest play moves by
+            // enough to be weighed; the convention turns them into thresholds.
             let scale = width(1.0);
             (0..*n)
-                .map(|i| swing * i as f64 / *n as f64 / scale)
+                .map(|i| 0.9 * swing * i as f64 / *n as f64 / scale)
                 .collect()
         }
     };

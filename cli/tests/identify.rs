@@ -1,0 +1,293 @@
+//! `hil freqresp` and `hil identify` as a lab would use them, on the simulated stages:
+//! runs go through the real daemon and simulator processes (`hil demo`, lockstep) or the
+//! daemon's cycle in-process (`--sim`), and the results are checked against the
+//! simulator's own parameters.
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use hil_control::bouc_wen::BimorphParams;
+use hil_reproduce::cases::{Case, Metric, Quantity};
+use hil_reproduce::run::run_case;
+
+fn hil(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hil-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn examples(file: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples")
+        .join(file)
+        .display()
+        .to_string()
+}
+
+/// Runs `experiment` text through `hil demo` against `sim` and returns the run directory.
+fn demo(dir: &Path, name: &str, experiment: &str, sim: &str) -> PathBuf {
+    let exp = dir.join(format!("{name}.toml"));
+    std::fs::write(&exp, experiment).unwrap();
+    let runs = dir.join("runs");
+    let o = hil(&[
+        "demo",
+        "--experiment",
+        exp.to_str().unwrap(),
+        "--plant-config",
+        sim,
+        "--output-dir",
+        runs.to_str().unwrap(),
+        "--no-rt",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let found: Vec<PathBuf> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with(&format!("{name}-"))
+        })
+        .collect();
+    assert_eq!(found.len(), 1, "{found:?}");
+    found[0].clone()
+}
+
+fn table_3_1_case(f: f64, inverse: &str) -> Case {
+    let duration = f64::max(1.0, 3.0 / f) + 2.0 / f;
+    Case {
+        name: format!("Table 3.1 @ {f} Hz"),
+        stem: format!("t31-{f}"),
+        experiment: format!(
+            "name = \"t31-{f}\"\nmode = \"lockstep\"\nrate_hz = 200000.0\nduration_s = {duration}\n\
+             [evaluation]\nlast_periods = 2.0\n[limits]\noutput_min = -20.0\noutput_max = 20.0\n\
+             [reference]\nkind = \"sine\"\namplitude = 25.0\nfrequency = {f:.1}\n\
+             [controller]\nkind = \"pi-ff\"\nkp = 3.0\nki = 50.0\ng = 1.0\n{inverse}\n"
+        ),
+        simulator: "[plant]\nkind = \"nano-op65\"\nweight_perturbation = 0.15\n".into(),
+        quantities: vec![Quantity {
+            label: "max |e| (µm)",
+            metric: Metric::MaxAbsError,
+            paper: 0.0,
+            note: String::new(),
+        }],
+        plot: false,
+        unit: "µm",
+    }
+}
+
+fn identified_inverse(dir: &Path, run: &Path, how: &[&str]) -> String {
+    let out = dir.join(format!(
+        "model-{}",
+        how.join("").replace([',', '-', '.'], "")
+    ));
+    let mut args = vec![
+        "identify",
+        run.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(how);
+    let o = hil(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    let line = std::fs::read_to_string(out.join("inverse.toml"))
+        .unwrap()
+        .lines()
+        .find(|l| l.starts_with("inverse = "))
+        .unwrap()
+        .to_owned();
+    for f in ["loop.png", "loop-residual.png", "identify.md"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    line
+}
+
+#[test]
+fn the_identified_inverse_tracks_table_3_1_within_10_percent_of_the_nominal() {
+    let dir = scratch("identify-t31");
+    let loop_text = std::fs::read_to_string(examples("identify-loop.toml")).unwrap();
+    let run = demo(
+        &dir,
+        "identify-loop",
+        &loop_text,
+        &examples("identify-sim.toml"),
+    );
+    let given = identified_inverse(&dir, &run, &["--thresholds", "0,0.63,1.27,2.54,4.45"]);
+    // Not knowing the stage's thresholds: 40 plays spread over the swing (10 are within
+    // 1 % at 10 Hz but about 10 % high at 100 Hz, where the narrow plays matter).
+    let spread = identified_inverse(&dir, &run, &["--plays", "40"]);
+    for f in [10.0, 100.0, 200.0] {
+        let nominal = run_case(&table_3_1_case(f, "inverse = \"nano-op65\""))
+            .unwrap()
+            .0
+            .metrics
+            .max_abs_error;
+        for (label, inv) in [("paper's thresholds", &given), ("40 spread plays", &spread)] {
+            let ours = run_case(&table_3_1_case(f, inv))
+                .unwrap()
+                .0
+                .metrics
+                .max_abs_error;
+            let ratio = ours / nominal;
+            eprintln!("{f} Hz, {label}: identified {ours:.4} µm, nominal {nominal:.4} µm, ratio {ratio:.4}");
+            assert!(
+                (ratio - 1.0).abs() < 0.10,
+                "{f} Hz {label}: {ours} vs {nominal}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn freqresp_gives_the_bimorphs_small_signal_resonance_within_2_percent() {
+    let dir = scratch("freqresp-bimorph");
+    let sim = dir.join("bimorph.toml");
+    std::fs::write(
+        &sim,
+        "[plant]\nkind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-2e-5, 2e-5]\nseed = 5\n",
+    )
+    .unwrap();
+    let exp = dir.join("sweep.toml");
+    std::fs::write(
+        &exp,
+        "name = \"bimorph-sweep\"\nmode = \"lockstep\"\nrate_hz = 10000.0\nduration_s = 17.0\n\
+         [limits]\noutput_min = -5.0\noutput_max = 5.0\n\
+         [reference]\nkind = \"stepped-sine\"\namplitude = 0.5\nstart_frequency = 50.0\nend_frequency = 130.0\nsteps = 25\nperiods = 20\nsettle_periods = 30\n\
+         [controller]\nkind = \"open-loop\"\n",
+    )
+    .unwrap();
+    let out = dir.join("fr");
+    let o = hil(&[
+        "freqresp",
+        exp.to_str().unwrap(),
+        "--sim",
+        sim.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    let fr: f64 = t
+        .split("resonance ")
+        .nth(1)
+        .and_then(|s| s.split(" Hz").next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no resonance in: {t}"));
+    let p = BimorphParams::CHEN;
+    let wn = (p.k / p.m).sqrt();
+    let zeta = p.b / (2.0 * (p.k * p.m).sqrt());
+    let linear = wn * (1.0 - 2.0 * zeta * zeta).sqrt() / std::f64::consts::TAU;
+    eprintln!("bimorph: freqresp resonance {fr} Hz, linear part {linear:.3} Hz");
+    assert!((fr / linear - 1.0).abs() < 0.02, "{fr} vs {linear}");
+    for f in ["freqresp.csv", "bode-magnitude.png", "bode-phase.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_records_and_requests_are_refused_saying_what_is_missing() {
+    let dir = scratch("identify-refusals");
+    let sim = examples("identify-sim.toml");
+    let loop_text = std::fs::read_to_string(examples("identify-loop.toml")).unwrap();
+    let refused = |run: &Path, want: &str| {
+        let out = dir.join("model");
+        let o = hil(&[
+            "identify",
+            run.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let t = text(&o);
+        assert!(!o.status.success(), "{t}");
+        assert!(t.contains(want), "wanted {want:?} in: {t}");
+        assert!(
+            !out.join("inverse.toml").exists(),
+            "a model was written: {t}"
+        );
+    };
+    let short = demo(
+        &dir,
+        "short",
+        &loop_text
+            .replace("name = \"identify-loop\"", "name = \"short\"")
+            .replace("duration_s = 5.0", "duration_s = 0.01"),
+        &sim,
+    );
+    refused(
+        &short,
+        "samples; a PI fit of this many plays needs at least",
+    );
+    let clipped = demo(
+        &dir,
+        "clipped",
+        &loop_text
+            .replace("name = \"identify-loop\"", "name = \"clipped\"")
+            .replace(
+                "kind = \"open-loop\"",
+                "kind = \"open-loop\"\noutput_max = 3.0\noutput_min = -3.0",
+            ),
+        &sim,
+    );
+    refused(&clipped, "the record is saturated");
+    let ramp = dir.join("ramp.csv");
+    std::fs::write(&ramp, "0.0\n5.0\n").unwrap();
+    let monotonic = demo(
+        &dir,
+        "ramp",
+        &format!(
+            "name = \"ramp\"\nmode = \"lockstep\"\nrate_hz = 10000.0\nduration_s = 1.0\n\
+             [limits]\noutput_min = -10.0\noutput_max = 10.0\n\
+             [reference]\nkind = \"file\"\npath = {:?}\nrate_hz = 1.0\n\
+             [controller]\nkind = \"open-loop\"\n",
+            ramp.display().to_string()
+        ),
+        &sim,
+    );
+    refused(
+        &monotonic,
+        "identify: the record has no input reversals; a quasi-static loop needs at least one",
+    );
+    let exp = dir.join("chirp.toml");
+    std::fs::write(
+        &exp,
+        "name = \"chirp\"\nmode = \"lockstep\"\nrate_hz = 50000.0\nduration_s = 1.0\n\
+         [limits]\noutput_min = -1.0\noutput_max = 1.0\n\
+         [reference]\nkind = \"chirp\"\namplitude = 0.2\nstart_frequency = 10.0\nend_frequency = 60000.0\nduration = 1.0\n\
+         [controller]\nkind = \"open-loop\"\n",
+    )
+    .unwrap();
+    let o = hil(&[
+        "freqresp",
+        exp.to_str().unwrap(),
+        "--sim",
+        &sim,
+        "--out",
+        dir.join("fr").to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(
+        t.contains("reference.end_frequency: 60000 Hz is beyond Nyquist (25000 Hz at 50 kHz)"),
+        "{t}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
