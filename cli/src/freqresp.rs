@@ -374,18 +374,21 @@ pub fn bode(
         ));
         pchart = pchart.with(Series::line(label, mf, unwrapped_phase_deg(m)));
     }
-    if let Some((fr, db)) = resonance(measured) {
-        mchart = mchart.with(Series::points(
+    // Marks as vertical lines across the plotted range, so they read at a glance.
+    let lo = ci_lo_min(measured, model.map(|m| m.1)) - 1.0;
+    let hi = mag.iter().copied().fold(f64::NEG_INFINITY, f64::max) + 1.0;
+    if let Some((fr, _)) = resonance(measured) {
+        mchart = mchart.with(Series::line(
             &format!("resonance {fr:.1} Hz"),
-            vec![fr],
-            vec![db],
+            vec![fr, fr],
+            vec![lo, hi],
         ));
     }
     if let Some(bw) = bandwidth_3db(measured) {
-        mchart = mchart.with(Series::points(
+        mchart = mchart.with(Series::line(
             &format!("-3 dB bandwidth {bw:.1} Hz"),
-            vec![bw],
-            vec![mag[0] - 3.0],
+            vec![bw, bw],
+            vec![lo, hi],
         ));
     }
     let name = stem
@@ -396,6 +399,14 @@ pub fn bode(
     files.extend(mchart.write(&stem.with_file_name(format!("{name}-magnitude")))?);
     files.extend(pchart.write(&stem.with_file_name(format!("{name}-phase")))?);
     Ok(files)
+}
+
+fn ci_lo_min(measured: &[FrfPoint], model: Option<&[FrfPoint]>) -> f64 {
+    measured
+        .iter()
+        .chain(model.unwrap_or(&[]))
+        .map(|p| p.magnitude_db() - p.magnitude_ci_db.max(0.0))
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// One line on the resonance and bandwidth.

@@ -152,7 +152,15 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
     let mut points = Vec::new();
     for (path, rec) in &others {
         let mut pts = match rec {
-            None => read_csv(path)?,
+            None => {
+                if hysteresis.is_some() {
+                    eprintln!(
+                        "hil identify: {}: a response file is used as measured (u → y, the hysteresis' small-signal gain included); give the run directory to fit the linear part alone",
+                        path.display()
+                    );
+                }
+                read_csv(path)?
+            }
             Some(rec) => {
                 let input: Vec<f64> = match &hysteresis {
                     Some(h) => {
@@ -314,12 +322,21 @@ pub fn identify(args: IdentifyArgs) -> Result<i32> {
             d.points, d.rms_error_db, d.max_error_db, d.max_error_deg
         );
         println!("  measured: {}", describe(&found.points));
-        let model: Vec<FrfPoint> = found
-            .points
-            .iter()
-            .map(|p| FrfPoint {
-                h: d.response(p.frequency),
-                ..*p
+        // The model on a dense grid, so its curve is smooth between measured points.
+        let (f0, f1) = (
+            found.points.first().map_or(1.0, |p| p.frequency),
+            found.points.last().map_or(1.0, |p| p.frequency),
+        );
+        let model: Vec<FrfPoint> = (0..400)
+            .map(|i| {
+                let f = f0 * (f1 / f0).powf(i as f64 / 399.0);
+                FrfPoint {
+                    frequency: f,
+                    h: d.response(f),
+                    magnitude_ci_db: f64::NAN,
+                    phase_ci_deg: f64::NAN,
+                    coherence: 1.0,
+                }
             })
             .collect();
         let csv_path = args.out.join("response.csv");

@@ -19,6 +19,12 @@ fn references() -> Vec<ReferenceSpec> {
         "kind = \"triangle\"\namplitude = 20.0\nfrequency = 5.0",
         "kind = \"sawtooth\"\namplitude = 20.0\nfrequency = 5.0",
         "kind = \"constant\"\nvalue = 3.0",
+        "kind = \"step\"\namplitude = 1.0\ndelay = 0.1\nsettle = 0.2",
+        "kind = \"chirp\"\namplitude = 1.0\nstart_frequency = 10.0\nend_frequency = 5000.0\nduration = 2.0\nsweep = \"logarithmic\"",
+        "kind = \"prbs\"\namplitude = 1.0\nclock_frequency = 10000.0",
+        "kind = \"multisine\"\namplitude = 1.0\nband = [10.0, 1000.0]\nresolution = 10.0",
+        "kind = \"stepped-sine\"\namplitude = 1.0\nstart_frequency = 10.0\nend_frequency = 2000.0\nsteps = 10\nperiods = 2\nsettle_periods = 1",
+        "kind = \"triangles\"\namplitudes = [5.0, 4.0, 3.0]\nfrequency = 2.0",
     ]
     .iter()
     .map(|s| toml::from_str(s).unwrap())
@@ -35,6 +41,7 @@ fn controllers() -> Vec<Box<dyn Controller>> {
         "kind = \"pid\"\nkp = 1e5\nti = 0.01\ntd = 1e-4\nb = 1.0\noutput_min = -112.5\noutput_max = 112.5",
         "kind = \"smc\"\nvelocity = \"plant\"\noutput_min = -10.0\noutput_max = 10.0",
         "kind = \"chen-add\"\noutput_min = -112.5\noutput_max = 112.5",
+        "kind = \"open-loop\"\ninverse = \"nano-op65\"\noutput_min = -10.0\noutput_max = 10.0",
     ]
     .iter()
     .map(|s| toml::from_str::<ControllerSpec>(s).unwrap().build(TS).unwrap())
@@ -51,6 +58,7 @@ fn plants() -> Vec<Box<dyn Plant>> {
         "kind = \"bimorph\"\nnoise_std = 1e-9\nadc_bits = 16\nadc_range = [-1e-4, 1e-4]",
         "kind = \"nano-op65\"\nweight_perturbation = 0.15",
         "kind = \"bimorph\"",
+        "kind = \"nano-op65\"\nnoise_std = 0.005\nadc_bits = 16\nadc_range = [-60.0, 60.0]",
     ]
     .iter()
     .map(|s| toml::from_str::<PlantSpec>(s).unwrap().build(TS).unwrap())
