@@ -6,6 +6,7 @@
 //! - [`frf`]: frequency responses from stepped sines (per-frequency sine fits with a
 //!   confidence band) and from broadband records (Welch, H1, coherence); resonance and
 //!   −3 dB bandwidth.
+//! - [`bouc_wen`]: Chen et al.'s Bouc–Wen parameters from a quasi-static loop.
 //! - [`tf`]: a continuous transfer function of chosen order fitted to a frequency
 //!   response (Levy, then Sanathanan–Koerner iterations).
 //!
@@ -13,6 +14,7 @@
 //! record that cannot determine it, saying what is missing, rather than fit it silently.
 #![deny(missing_docs)]
 
+pub mod bouc_wen;
 pub mod error;
 pub mod fft;
 pub mod frf;
