@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use hil_control::hysteresis::ThresholdConvention;
+use hil_identify::bouc_wen::{fit_bouc_wen, simulate, BoucWenFit};
 use hil_identify::frf::{remove_zero_order_hold, FrfPoint};
 use hil_identify::pi::{fit_pi, PiFit, PiFitOptions, Thresholds};
 use hil_identify::tf::{fit_tf, TfFit};
@@ -35,6 +36,14 @@ pub struct IdentifyArgs {
     /// the simulator's default) or `half-width`.
     #[arg(long, default_value = "full-width", value_parser = ["full-width", "half-width"])]
     pub convention: String,
+    /// The hysteresis model: `pi` (Prandtl–Ishlinskii, for the inverse) or `bouc-wen`
+    /// (Chen et al.'s (1)–(2), for a bimorph plant).
+    #[arg(long, default_value = "pi", value_parser = ["pi", "bouc-wen"])]
+    pub hysteresis: String,
+    /// With `bouc-wen`: the stiffness k written to the plant, N/m. A displacement record
+    /// fixes only k/m and b/m, so m and b follow from it.
+    #[arg(long, default_value_t = hil_control::bouc_wen::BimorphParams::CHEN.k)]
+    pub stiffness: f64,
     /// Poles of the linear model.
     #[arg(long, default_value_t = 2)]
     pub poles: usize,
@@ -57,8 +66,10 @@ pub struct IdentifyArgs {
 
 /// What `hil identify` found.
 pub struct Identified {
-    /// The hysteresis, if a loop run was given.
+    /// The PI hysteresis, if a loop run was given.
     pub hysteresis: Option<PiFit>,
+    /// The Bouc–Wen hysteresis, if asked for and a loop run was given.
+    pub bouc_wen: Option<BoucWenFit>,
     /// The dynamics, if response data were given.
     pub dynamics: Option<TfFit>,
     /// The measured points the dynamics were fitted to.
@@ -134,7 +145,14 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
                 .join(", ")
         );
     }
+    let bouc_wen = match (loops.first(), args.hysteresis.as_str()) {
+        (Some((path, rec)), "bouc-wen") => Some(
+            fit_bouc_wen(&rec.u, &rec.y, args.delay).with_context(|| path.display().to_string())?,
+        ),
+        _ => None,
+    };
     let hysteresis = match loops.first() {
+        Some(_) if bouc_wen.is_some() => None,
         Some((path, rec)) => {
             let opts = PiFitOptions {
                 thresholds: match &args.thresholds {
@@ -153,7 +171,7 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
     for (path, rec) in &others {
         let mut pts = match rec {
             None => {
-                if hysteresis.is_some() {
+                if hysteresis.is_some() || bouc_wen.is_some() {
                     eprintln!(
                         "hil identify: {}: a response file is used as measured (u → y, the hysteresis' small-signal gain included); give the run directory to fit the linear part alone",
                         path.display()
@@ -162,12 +180,13 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
                 read_csv(path)?
             }
             Some(rec) => {
-                let input: Vec<f64> = match &hysteresis {
-                    Some(h) => {
+                let input: Vec<f64> = match (&hysteresis, &bouc_wen) {
+                    (Some(h), _) => {
                         let mut op = h.operator()?;
                         rec.u.iter().map(|&v| op.apply(v)).collect()
                     }
-                    None => rec.u.clone(),
+                    (None, Some(b)) => simulate(&rec.u, b.d, b.alpha, b.beta, b.gamma),
+                    (None, None) => rec.u.clone(),
                 };
                 let pts =
                     response(rec, &input, None).with_context(|| path.display().to_string())?;
@@ -196,7 +215,7 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
     } else {
         Some(fit_tf(&points, args.poles, args.zeros)?)
     };
-    if hysteresis.is_none() && dynamics.is_none() {
+    if hysteresis.is_none() && bouc_wen.is_none() && dynamics.is_none() {
         bail!("identify: nothing to identify");
     }
     // Refuses a model the controllers could not use, rather than writing it.
@@ -205,6 +224,7 @@ pub fn identify_runs(args: &IdentifyArgs) -> Result<Identified> {
     }
     Ok(Identified {
         hysteresis,
+        bouc_wen,
         dynamics,
         points,
     })
@@ -220,7 +240,7 @@ fn loop_plots(out: &Path, fit: &PiFit) -> Result<Vec<PathBuf>> {
         Axis::linear("output y"),
     )
     .with(Series::line("measured", u.clone(), pick(&fit.measured)))
-    .with(Series::line("PI model", u, pick(&fit.model)));
+    .with(Series::line("model", u, pick(&fit.model)));
     let mut files = chart.write(&out.join("loop"))?.to_vec();
     let resid: Vec<f64> = fit
         .measured
@@ -298,13 +318,65 @@ pub fn identify(args: IdentifyArgs) -> Result<i32> {
             convention_name(h.convention)
         ));
     }
-    if let Some(d) = &found.dynamics {
-        let _ = writeln!(
-            plant,
-            "[plant]\nkind = \"linear-tf\"\nnum = {}\nden = {}",
-            list(&d.num),
-            list(&d.den)
+    if let Some(b) = &found.bouc_wen {
+        println!(
+            "Bouc-Wen: d = {:.5e}, alpha = {:.5}, beta = {:.5e}, gamma = {:.5e}, offset {:.3e}, rms residual {:.3e}",
+            b.d, b.alpha, b.beta, b.gamma, b.offset, b.rms_residual
         );
+        let _ = write!(
+            report,
+            "## Hysteresis (Bouc–Wen, Chen et al. (1)–(2))\n\nd = {:.5e}, α = {:.5}, β = {:.5e}, γ = {:.5e}; offset {:.3e}; residual RMS {:.3e}.\n\n![loop](loop.png)\n![residual](loop-residual.png)\n\n",
+            b.d, b.alpha, b.beta, b.gamma, b.offset, b.rms_residual
+        );
+        let as_pi = PiFit {
+            thresholds: vec![],
+            weights: vec![],
+            convention: ThresholdConvention::FullWidth,
+            offset: b.offset,
+            rms_residual: b.rms_residual,
+            max_abs_residual: 0.0,
+            swing: 0.0,
+            reversals: 0,
+            clamped: vec![],
+            input: b.input.clone(),
+            measured: b.measured.clone(),
+            model: b.model.clone(),
+        };
+        files.extend(loop_plots(&args.out, &as_pi)?);
+        let mut table = format!(
+            "[plant]\nkind = \"bimorph\"\nd = {:?}\nalpha = {:?}\nbeta = {:?}\ngamma = {:?}\n",
+            b.d, b.alpha, b.beta, b.gamma
+        );
+        if let Some(dy) = found.dynamics.as_ref().filter(|d| d.den.len() == 3) {
+            // y/u_static = (k/m) / (s² + (b/m) s + k/m): the stiffness fixes the rest.
+            let m = args.stiffness / dy.den[2];
+            let _ = write!(
+                table,
+                "m = {:?}\nb = {:?}\nk = {:?}\n",
+                m,
+                dy.den[1] * m,
+                args.stiffness
+            );
+        }
+        plant = format!(
+            "# The stage identified by hil identify from {}: a [plant] table for the\n# simulator's configuration.\n{table}",
+            sources.join(", ")
+        );
+        if found.dynamics.is_none() {
+            let path = args.out.join("plant.toml");
+            std::fs::write(&path, &plant)?;
+            files.push(path);
+        }
+    }
+    if let Some(d) = &found.dynamics {
+        if found.bouc_wen.is_none() {
+            let _ = writeln!(
+                plant,
+                "[plant]\nkind = \"linear-tf\"\nnum = {}\nden = {}",
+                list(&d.num),
+                list(&d.den)
+            );
+        }
         let path = args.out.join("plant.toml");
         std::fs::write(&path, &plant)?;
         files.push(path);

@@ -291,3 +291,42 @@ fn bad_records_and_requests_are_refused_saying_what_is_missing() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn bouc_wen_identification_writes_a_bimorph_plant_the_simulator_takes() {
+    let dir = scratch("identify-bouc-wen");
+    let loop_text = std::fs::read_to_string(examples("bimorph-loop.toml")).unwrap();
+    let run = demo(
+        &dir,
+        "bimorph-loop",
+        &loop_text,
+        &examples("bimorph-sim.toml"),
+    );
+    let out = dir.join("model");
+    let o = hil(&[
+        "identify",
+        run.to_str().unwrap(),
+        "--hysteresis",
+        "bouc-wen",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let plant_text = std::fs::read_to_string(out.join("plant.toml")).unwrap();
+    let table: toml::Table = toml::from_str(&plant_text).unwrap();
+    let spec: hil_control::spec::PlantSpec = table["plant"].clone().try_into().unwrap();
+    spec.build(1e-4).unwrap();
+    let hil_control::spec::PlantSpec::Bimorph(b) = spec else {
+        panic!("{plant_text}")
+    };
+    let p = BimorphParams::CHEN;
+    for (name, got, want) in [
+        ("d", b.d, p.d),
+        ("alpha", b.alpha, p.alpha),
+        ("beta", b.beta, p.beta),
+    ] {
+        eprintln!("{name}: identified {got:.5e}, true {want:.5e}");
+        assert!((got / want - 1.0).abs() < 0.05, "{name}: {got} vs {want}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
