@@ -53,6 +53,10 @@ pub struct FreqrespArgs {
     /// Welch segment length for broadband records, samples (a power of two).
     #[arg(long)]
     pub segment: Option<usize>,
+    /// Leave out points below this coherence (where the input had too little energy to
+    /// say anything): they would otherwise make noise peaks look like resonances.
+    #[arg(long, default_value_t = 0.9)]
+    pub min_coherence: f64,
 }
 
 /// A run's columns, one value per cycle, and what produced them.
@@ -445,6 +449,23 @@ pub fn freqresp(args: FreqrespArgs, on_rig: impl FnOnce(&Path) -> Result<PathBuf
     let mut pts = response(&rec, input, args.segment)?;
     if !args.keep_hold {
         pts = remove_zero_order_hold(&pts, rec.rate);
+    }
+    let before = pts.len();
+    pts.retain(|p| p.coherence >= args.min_coherence);
+    if pts.len() < before {
+        eprintln!(
+            "hil freqresp: {} of {before} points below coherence {} left out",
+            before - pts.len(),
+            args.min_coherence
+        );
+    }
+    if pts.len() < 2 {
+        bail!(
+            "{}: {} of {before} points have coherence >= {}: the input did not excite the output (check the amplitude, the band and that the stage is connected)",
+            rec.name,
+            pts.len(),
+            args.min_coherence
+        );
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -170,14 +170,17 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         }
         Cmd::Run { experiment, json } => {
             let text = read(&experiment)?;
-            Experiment::parse(&text, &experiment.display().to_string())?;
+            let origin = experiment.display().to_string();
+            freqresp::check_reference(&Experiment::parse(&text, &origin)?, &origin)?;
             let ep = Endpoint::new(rig, &client_name())?;
             let stop = hil_rt::shutdown::install()?;
             Ok(submit(&ep, &text, json, stop)?.code)
         }
         Cmd::Check { experiment } => {
             let text = read(&experiment)?;
-            let exp = Experiment::parse(&text, &experiment.display().to_string())?;
+            let origin = experiment.display().to_string();
+            let exp = Experiment::parse(&text, &origin)?;
+            freqresp::check_reference(&exp, &origin)?;
             println!(
                 "{}: ok — {} cycles at {} Hz ({:?}), evaluation from cycle {}",
                 exp.file.name, exp.cycles, exp.file.rate_hz, exp.file.mode, exp.eval_start

@@ -289,6 +289,11 @@ fn bad_records_and_requests_are_refused_saying_what_is_missing() {
         t.contains("reference.end_frequency: 60000 Hz is beyond Nyquist (25000 Hz at 50 kHz)"),
         "{t}"
     );
+    // `hil check` (and so `hil run`) refuses it too, before any daemon sees it.
+    let o = hil(&["check", exp.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(t.contains("60000 Hz is beyond Nyquist"), "{t}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -328,5 +333,96 @@ fn bouc_wen_identification_writes_a_bimorph_plant_the_simulator_takes() {
         eprintln!("{name}: identified {got:.5e}, true {want:.5e}");
         assert!((got / want - 1.0).abs() < 0.05, "{name}: {got} vs {want}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Children this test started, killed (by their own pid) when it ends, however it ends.
+struct Rig(Vec<std::process::Child>);
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+#[test]
+fn freqresp_on_a_rig_submits_the_experiment_and_reads_its_recording() {
+    let dir = scratch("freqresp-rig");
+    let rig = format!("freqresp-{}", std::process::id());
+    let runs = dir.join("runs");
+    let spawn = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_hil"))
+            .args(args)
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let sim = examples("identify-sim.toml");
+    let mut children = Rig(vec![spawn(&["plant-sim", "--rig", &rig, "--config", &sim])]);
+    children.0.push(spawn(&[
+        "daemon",
+        "--rig",
+        &rig,
+        "--output-dir",
+        runs.to_str().unwrap(),
+        "--no-rt",
+        "--brief",
+    ]));
+    let exp = dir.join("sweep.toml");
+    std::fs::write(
+        &exp,
+        "name = \"rig-sweep\"\nmode = \"lockstep\"\nrate_hz = 50000.0\nduration_s = 0.6\n\
+         [limits]\noutput_min = -1.0\noutput_max = 1.0\n\
+         [reference]\nkind = \"stepped-sine\"\namplitude = 0.25\nfrequencies = [200.0, 2000.0]\nperiods = 40\nsettle_periods = 10\n\
+         [controller]\nkind = \"open-loop\"\n",
+    )
+    .unwrap();
+    let out = dir.join("fr");
+    // The daemon's control service may take a moment to come up: `hil` waits for it.
+    let mut o = hil(&[
+        "--rig",
+        &rig,
+        "freqresp",
+        exp.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    for _ in 0..20 {
+        if o.status.success() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(250));
+        o = hil(&[
+            "--rig",
+            &rig,
+            "freqresp",
+            exp.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+    }
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("rig-sweep: 2 points"), "{t}");
+    let csv = std::fs::read_to_string(out.join("freqresp.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    // w0 · G(j 2π 200 Hz), held-free: 5.88 (15.39 dB) and a 2.2° lag.
+    let s = hil_control::plant::nano_op65_dynamics()
+        .frequency_response(std::f64::consts::TAU * 200.0)
+        .unwrap()
+        * 5.88;
+    assert!((rows[0][1] - 20.0 * s.norm().log10()).abs() < 0.5, "{csv}");
+    assert!((rows[0][2] - s.arg().to_degrees()).abs() < 3.0, "{csv}");
+    let _ = hil(&["--rig", &rig, "shutdown"]);
+    drop(children);
     let _ = std::fs::remove_dir_all(&dir);
 }
