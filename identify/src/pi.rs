@@ -107,10 +107,11 @@ pub(crate) fn check_columns(input: &[f64], output: &[f64]) -> Result<(), Identif
 }
 
 /// Refuses a column that stays at its maximum or minimum: a clamp or a clipped sensor.
-/// A sine or triangle touches an extreme for a sample or two; a saturated record sits there.
+/// A triangle touches an extreme for a few samples, a slow sine for a fraction of a
+/// percent of its period within one ADC code; a saturated record sits there.
 pub(crate) fn check_plateaus(input: &[f64], output: &[f64]) -> Result<(), IdentifyError> {
     let n = input.len();
-    let allowed = (n / 200).max(10);
+    let allowed = (n / 50).max(10);
     for (is_input, xs) in [(true, input), (false, output)] {
         let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
