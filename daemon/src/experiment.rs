@@ -363,9 +363,11 @@ impl Experiment {
             return Err(bad("duration_s", "shorter than one period".into()));
         }
         // Build once now so a bad controller or reference is refused at load time.
+        // For this run's rate and length: a chirp beyond Nyquist, or a recorded signal
+        // shorter than the run, is refused whoever submits the file.
         let reference = file
             .reference
-            .build()
+            .build_for(file.rate_hz, file.duration_s)
             .map_err(|e| bad(&e.field, e.reason.clone()))?;
         file.controller
             .build(ts)
@@ -432,7 +434,11 @@ impl Experiment {
         Ok(Prepared {
             experiment: self.clone(),
             controller: self.file.controller.build(self.ts()).map_err(bad)?,
-            reference: self.file.reference.build().map_err(bad)?,
+            reference: self
+                .file
+                .reference
+                .build_for(self.file.rate_hz, self.file.duration_s)
+                .map_err(bad)?,
             wake_spin_ns: 0,
         })
     }
@@ -456,6 +462,13 @@ mod tests {
                 other.map(|_| ())
             ),
         }
+    }
+
+    #[test]
+    fn a_reference_the_rate_cannot_carry_is_refused_at_parse_whoever_submits() {
+        let e = with("frequency = 10.0", "frequency = 150000.0").unwrap_err();
+        assert!(e.to_string().contains("beyond Nyquist"), "{e}");
+        assert_eq!(key_of(Err(e)), "reference.frequency");
     }
 
     fn name_line() -> &'static str {
