@@ -187,6 +187,26 @@ struct ServiceState {
     next_id: u64,
 }
 
+impl ServiceState {
+    fn new(next_id: u64) -> Self {
+        Self {
+            running: None,
+            done: VecDeque::new(),
+            next_id,
+        }
+    }
+
+    /// The running run has ended: it moves to the kept list, the oldest beyond
+    /// [`KEEP_FINISHED`] drops out.
+    fn finish(&mut self, fin: Finished) {
+        let id = self.running.take().map_or(0, |r| r.id);
+        self.done.push_back((id, fin));
+        while self.done.len() > KEEP_FINISHED {
+            self.done.pop_front();
+        }
+    }
+}
+
 fn serve(
     cfg: &DaemonConfig,
     cycle: &CycleThread,
@@ -195,24 +215,18 @@ fn serve(
 ) -> Result<i32> {
     let ep = Endpoint::new(&cfg.rig, "hil-daemon-control")?;
     let server = ControlServer::open(&ep)?;
-    let mut st = ServiceState {
-        running: None,
-        done: VecDeque::new(),
-        next_id: std::time::SystemTime::now()
+    let mut st = ServiceState::new(
+        std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(1, |d| d.as_millis() as u64)
             .max(1),
-    };
+    );
     let mut exit_code = 0;
     loop {
         if let Ok(fin) = cycle.finished.try_recv() {
             report(&fin, brief);
             let peer_lost = matches!(fin.summary.end, EndReason::PeerLost(_));
-            let id = st.running.take().map_or(0, |r| r.id);
-            st.done.push_back((id, fin));
-            while st.done.len() > KEEP_FINISHED {
-                st.done.pop_front();
-            }
+            st.finish(fin);
             if peer_lost && cfg.on_peer_lost == OnPeerLost::Exit {
                 eprintln!("hil-daemon: I/O peer lost and on_peer_lost = \"exit\": exiting");
                 exit_code = 3;
@@ -437,5 +451,149 @@ mod tests {
         assert_eq!(v["summary_saved_at"], "/x/y.summary.json");
         let back: crate::summary::RunSummary = serde_json::from_value(v).unwrap();
         assert!(back.tracking.max_abs_error.is_nan());
+    }
+
+    /// The control side without threads: jobs land in a channel the test reads, and the
+    /// end of a run is whatever the test hands to [`ServiceState::finish`].
+    struct Rig {
+        st: ServiceState,
+        cycle: CycleThread,
+        jobs: std::sync::mpsc::Receiver<Job>,
+        cfg: DaemonConfig,
+        seq: u64,
+    }
+
+    impl Rig {
+        fn new() -> Self {
+            let (jobs_tx, jobs) = std::sync::mpsc::channel();
+            let (_fin_tx, finished) = std::sync::mpsc::channel();
+            let mut cfg = DaemonConfig::parse(crate::config::DEFAULT_DAEMON_CONFIG, "t").unwrap();
+            cfg.recording.enabled = false;
+            Self {
+                st: ServiceState::new(100),
+                cycle: CycleThread {
+                    jobs: jobs_tx,
+                    finished,
+                    peer: Arc::new(crate::service::PeerWatch::default()),
+                    calibration: None,
+                    handle: std::thread::spawn(|| Ok(())),
+                },
+                jobs,
+                cfg,
+                seq: 0,
+            }
+        }
+
+        fn ask(&mut self, command: u32, run_id: u64, text: &str) -> ControlAnswer {
+            self.seq += 1;
+            let mut req = ControlRequest::new(self.seq, command, run_id);
+            req.set_text(text).unwrap();
+            let mut ans = ControlAnswer::empty(self.seq);
+            handle(&req, &mut ans, &mut self.st, &self.cycle, &self.cfg);
+            ans
+        }
+
+        fn text(ans: &ControlAnswer) -> String {
+            ans.validated_text().unwrap().to_owned()
+        }
+    }
+
+    fn experiment(name: &str) -> String {
+        crate::experiment::DEFAULT_EXPERIMENT.replacen("name = \"", &format!("name = \"{name}"), 1)
+    }
+
+    fn finished(name: &str) -> Finished {
+        let mut s = crate::summary::tests::summary(Default::default());
+        s.experiment = name.into();
+        Finished {
+            summary: s,
+            dir: Some(PathBuf::from("/runs/x")),
+            write_error: None,
+            fallback: None,
+        }
+    }
+
+    #[test]
+    fn idle_submit_run_stop_finish_and_a_second_run() {
+        let mut rig = Rig::new();
+        let a = rig.ask(CONTROL_STATUS, 0, "");
+        assert_eq!((a.code, a.state), (ANSWER_OK, STATE_IDLE));
+        assert!(Rig::text(&a).contains("io_peer"), "{}", Rig::text(&a));
+
+        let a = rig.ask(CONTROL_SUBMIT, 0, &experiment("first-"));
+        assert_eq!(a.code, ANSWER_OK, "{}", Rig::text(&a));
+        let first = a.run_id;
+        assert_eq!(a.state, STATE_RUNNING);
+        let job = rig
+            .jobs
+            .try_recv()
+            .expect("the job went to the cycle thread");
+        assert!(job.prepared.experiment.file.name.starts_with("first-"));
+
+        // While it runs: a second submission is refused naming both, status names the run.
+        let a = rig.ask(CONTROL_SUBMIT, 0, &experiment("second-"));
+        assert_eq!(a.code, ANSWER_REFUSED);
+        let t = Rig::text(&a);
+        assert!(
+            t.contains("refused") && t.contains("first-") && t.contains("second-"),
+            "{t}"
+        );
+        assert!(
+            rig.jobs.try_recv().is_err(),
+            "a refused run never reaches the cycle"
+        );
+        let a = rig.ask(CONTROL_STATUS, 0, "");
+        assert_eq!((a.state, a.run_id), (STATE_RUNNING, first));
+        assert!(Rig::text(&a).contains("first-"));
+
+        // A stop for another run is refused; one for this run reaches its flag.
+        let a = rig.ask(CONTROL_STOP, first + 7, "");
+        assert_eq!(a.code, ANSWER_REFUSED);
+        assert!(!job.control.stop.load(Ordering::SeqCst));
+        let a = rig.ask(CONTROL_STOP, first, "");
+        assert_eq!(a.code, ANSWER_OK);
+        assert!(job.control.stop.load(Ordering::SeqCst));
+
+        // The run ends: status of it gives its summary and where it went.
+        rig.st.finish(finished("first-x"));
+        let a = rig.ask(CONTROL_STATUS, first, "");
+        assert_eq!(
+            (a.code, a.state, a.run_id),
+            (ANSWER_OK, STATE_FINISHED, first)
+        );
+        let v: serde_json::Value = serde_json::from_str(&Rig::text(&a)).unwrap();
+        assert_eq!(v["output_dir"], "/runs/x");
+        let a = rig.ask(CONTROL_STOP, 0, "");
+        assert_eq!(a.code, ANSWER_REFUSED, "nothing is running");
+
+        // A second run gets a new id; the first stays answerable.
+        let a = rig.ask(CONTROL_SUBMIT, 0, &experiment("second-"));
+        assert_eq!(a.code, ANSWER_OK, "{}", Rig::text(&a));
+        assert_eq!(a.run_id, first + 1);
+        let a = rig.ask(CONTROL_STATUS, first, "");
+        assert_eq!(a.state, STATE_FINISHED);
+    }
+
+    #[test]
+    fn unknown_runs_bad_experiments_and_faulted_runs_answer_in_words() {
+        let mut rig = Rig::new();
+        let a = rig.ask(CONTROL_STATUS, 12345, "");
+        assert_eq!(a.code, ANSWER_REFUSED);
+        assert!(Rig::text(&a).contains("not known to this daemon"));
+        let a = rig.ask(CONTROL_SUBMIT, 0, "name = \"x\"\nrate_hz = -1.0");
+        assert_eq!(a.code, ANSWER_REFUSED);
+        assert!(rig.jobs.try_recv().is_err());
+        let a = rig.ask(CONTROL_SUBMIT, 0, &experiment("f-"));
+        let id = a.run_id;
+        let mut fin = finished("f-");
+        fin.summary.fault = true;
+        rig.st.finish(fin);
+        assert_eq!(rig.ask(CONTROL_STATUS, id, "").state, STATE_FAULTED);
+        // Only the last KEEP_FINISHED runs stay answerable.
+        for k in 0..KEEP_FINISHED {
+            rig.ask(CONTROL_SUBMIT, 0, &experiment(&format!("r{k}-")));
+            rig.st.finish(finished("r"));
+        }
+        assert_eq!(rig.ask(CONTROL_STATUS, id, "").code, ANSWER_REFUSED);
     }
 }

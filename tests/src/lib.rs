@@ -513,6 +513,22 @@ impl ServingDaemon {
     }
 }
 
+impl ServingDaemon {
+    /// Waits up to `within` for the daemon to exit; its status, or None if it still runs.
+    pub fn wait_exit(&mut self, within: Duration) -> Option<std::process::ExitStatus> {
+        let until = Instant::now() + within;
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            if Instant::now() >= until {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
 impl Drop for ServingDaemon {
     fn drop(&mut self) {
         let _ = self.child.kill();

@@ -25,7 +25,7 @@ fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
     std::fs::create_dir_all(&dir).unwrap();
     let _sim = SimProcess::start(&rig, None);
     let runs = dir.join("runs");
-    let daemon = ServingDaemon::start(&rig, &runs, None);
+    let mut daemon = ServingDaemon::start(&rig, &runs, None);
 
     let names: Vec<String> = (0..N).map(|i| format!("concurrent-{i:02}")).collect();
     let files: Vec<_> = names
@@ -167,6 +167,35 @@ fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
         "no change: refused runs never drive the outputs",
         "0",
     );
+
+    // The same daemon takes a second run to its end, then `hil shutdown` ends it.
+    let second = dir.join("second.toml");
+    let text = PiFfSine::new("second-run", "lockstep", 10_000.0, 0.2)
+        .kp(0.0)
+        .text();
+    std::fs::write(&second, text).unwrap();
+    let out = daemon.hil(&["run", second.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("experiment second-run (") && stdout.contains("completed"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("results written to "), "{stdout}");
+    let out = daemon.hil(&["shutdown"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let status = daemon
+        .wait_exit(Duration::from_secs(10))
+        .expect("the daemon exits after hil shutdown");
+    assert!(status.success(), "{status}");
     drop(daemon);
     let _ = std::fs::remove_dir_all(&dir);
 }
