@@ -311,12 +311,11 @@ pub fn identify(args: IdentifyArgs) -> Result<i32> {
             h.offset, h.rms_residual, h.max_abs_residual, h.reversals, h.swing
         );
         files.extend(loop_plots(&args.out, h)?);
-        plant.push_str(&format!(
-            "# Hysteresis ahead of these dynamics (no simulator plant kind takes a custom PI\n# operator yet): thresholds = {}, weights = {}, convention = \"{}\"\n",
-            list(&h.thresholds),
-            list(&h.weights),
-            convention_name(h.convention)
-        ));
+        let _ = writeln!(
+            plant,
+            "# The play operator identified from the loop run (offset {:.4} left out): with a\n# dynamics run too, it comes ahead of the dynamics as `hysteresis`.",
+            h.offset
+        );
     }
     if let Some(b) = &found.bouc_wen {
         println!(
@@ -376,6 +375,15 @@ pub fn identify(args: IdentifyArgs) -> Result<i32> {
                 list(&d.num),
                 list(&d.den)
             );
+            // With a loop run too, the dynamics were fitted from the identified operator's
+            // output: the whole stage is that operator, then these dynamics.
+            if let Some(h) = &found.hysteresis {
+                let _ = writeln!(
+                    plant,
+                    "{}",
+                    inverse_fragment(h).replacen("inverse = ", "hysteresis = ", 1)
+                );
+            }
         }
         let path = args.out.join("plant.toml");
         std::fs::write(&path, &plant)?;

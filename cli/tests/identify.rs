@@ -157,6 +157,52 @@ fn the_identified_inverse_tracks_table_3_1_within_10_percent_of_the_nominal() {
 }
 
 #[test]
+fn a_loop_and_a_stepped_sine_give_a_plant_the_simulator_takes_and_that_behaves_as_the_stage() {
+    let dir = scratch("identify-plant");
+    let sim = examples("identify-sim.toml");
+    let loop_text = std::fs::read_to_string(examples("identify-loop.toml")).unwrap();
+    let looped = demo(&dir, "identify-loop", &loop_text, &sim);
+    let stepped_text = std::fs::read_to_string(examples("freqresp-stepped.toml")).unwrap();
+    let stepped = demo(&dir, "freqresp-stepped", &stepped_text, &sim);
+    let out = dir.join("model");
+    let o = hil(&[
+        "identify",
+        looped.to_str().unwrap(),
+        stepped.to_str().unwrap(),
+        "--thresholds",
+        "0,0.63,1.27,2.54,4.45",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let plant_text = std::fs::read_to_string(out.join("plant.toml")).unwrap();
+    let table: toml::Table = toml::from_str(&plant_text).unwrap();
+    let spec: hil_control::spec::PlantSpec = table["plant"].clone().try_into().unwrap();
+    let hil_control::spec::PlantSpec::LinearTf(tf) = &spec else {
+        panic!("{plant_text}")
+    };
+    assert!(tf.hysteresis.is_some(), "{plant_text}");
+    // Driven as the stage is, the model follows it: a 10 Hz sine of 0..10 V, noise-free.
+    let ts = 2e-5;
+    let mut model = spec.build(ts).unwrap();
+    let mut stage = hil_control::plant::nano_op65(&Default::default(), ts).unwrap();
+    let r = hil_control::reference::Reference::sine(5.0, 10.0, 5.0, 0.0).unwrap();
+    let mut worst: f64 = 0.0;
+    let mut peak: f64 = 0.0;
+    for k in 0..20_000 {
+        let u = r.eval(k as f64 * ts).r;
+        hil_control::Plant::step(&mut *model, u);
+        hil_control::Plant::step(&mut stage, u);
+        let y = hil_control::Plant::true_output(&stage);
+        worst = worst.max((model.true_output() - y).abs());
+        peak = peak.max(y.abs());
+    }
+    eprintln!("identified plant against the stage: max |dy| {worst:.4} µm of {peak:.2} µm");
+    assert!(worst < 0.005 * peak, "{worst} of {peak}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn freqresp_gives_the_bimorphs_small_signal_resonance_within_2_percent() {
     let dir = scratch("freqresp-bimorph");
     let sim = dir.join("bimorph.toml");

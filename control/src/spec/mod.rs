@@ -228,6 +228,38 @@ mod tests {
     }
 
     #[test]
+    fn a_linear_tf_plant_with_the_nano_op65_operator_is_the_nano_op65() {
+        let spec: PlantSpec = toml::from_str(&format!(
+            "kind = \"linear-tf\"\nnum = [{a0:?}]\nden = [1.0, {a1:?}, {a0:?}]\nhysteresis = \"nano-op65\"",
+            a0 = crate::plant::NANO_OP65_A0,
+            a1 = crate::plant::NANO_OP65_A1
+        ))
+        .unwrap();
+        let ts = 2e-5;
+        let mut ours = spec.build(ts).unwrap();
+        let mut theirs: Box<dyn crate::Plant> =
+            Box::new(crate::plant::nano_op65(&Default::default(), ts).unwrap());
+        let r = crate::reference::Reference::sine(30.0, 50.0, 30.0, 0.0).unwrap();
+        for k in 0..5_000 {
+            let u = r.eval(k as f64 * ts).r;
+            ours.step(u);
+            theirs.step(u);
+            assert_eq!(
+                ours.true_output().to_bits(),
+                theirs.true_output().to_bits(),
+                "k {k}"
+            );
+        }
+        assert!(ours.true_output().abs() > 1.0);
+        let bad: PlantSpec = toml::from_str(
+            "kind = \"linear-tf\"\nnum = [1.0]\nden = [1.0, 1.0]\nhysteresis = { thresholds = [0.0, 1.0], weights = [1.0] }",
+        )
+        .unwrap();
+        let e = bad.build(1e-4).err().unwrap().to_string();
+        assert!(e.starts_with("plant.hysteresis"), "{e}");
+    }
+
+    #[test]
     fn errors_name_the_field() {
         let spec = ControllerSpec::PiFf(PiFfSpec {
             kp: f64::NAN,
@@ -262,6 +294,7 @@ mod tests {
         let err = PlantSpec::LinearTf(LinearTfSpec {
             num: vec![1.0],
             den: vec![1.0, 1.0],
+            hysteresis: None,
             noise_std: 0.0,
             adc_bits: None,
             adc_range: None,

@@ -1,11 +1,12 @@
 //! Plant specifications: the `[plant]` table of the simulator's configuration.
 use serde::{Deserialize, Serialize};
 
-use super::controller::P246Spec;
+use super::controller::{InverseSpec, P246Spec};
 use crate::bouc_wen::{Bimorph, BimorphParams};
 use crate::error::ParamError;
 use crate::hysteresis::ThresholdConvention;
-use crate::plant::{nano_op65, Adc, LinearPlant, NanoOp65Options, Sensor};
+use crate::linear::ContinuousSs;
+use crate::plant::{nano_op65, Adc, HysteresisPlant, LinearPlant, NanoOp65Options, Sensor};
 use crate::Plant;
 
 /// A simulated plant.
@@ -132,6 +133,11 @@ pub struct LinearTfSpec {
     pub num: Vec<f64>,
     /// Denominator, descending powers of s; strictly proper overall.
     pub den: Vec<f64>,
+    /// A Prandtl–Ishlinskii operator in front of the dynamics, `y = G(s)·Γ[u]` as in the
+    /// Nano-OP65 model: a preset name or `{ thresholds, weights }`, as `hil identify`
+    /// writes it for a stage it identified. None: the dynamics alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hysteresis: Option<InverseSpec>,
     /// Sensor noise standard deviation.
     #[serde(default)]
     pub noise_std: f64,
@@ -196,7 +202,20 @@ impl PlantSpec {
             }
             Self::LinearTf(s) => {
                 let sensor = Sensor::new(s.noise_std, adc(s.adc_bits, s.adc_range)?, s.seed)?;
-                Ok(Box::new(LinearPlant::from_tf(&s.num, &s.den, ts, sensor)?))
+                match &s.hysteresis {
+                    None => Ok(Box::new(LinearPlant::from_tf(&s.num, &s.den, ts, sensor)?)),
+                    Some(h) => {
+                        let op = h.model().map_err(|e| e.within("hysteresis"))?;
+                        let dynamics = ContinuousSs::from_tf(&s.num, &s.den)?;
+                        Ok(Box::new(HysteresisPlant::new(
+                            "linear-tf",
+                            op,
+                            &dynamics,
+                            ts,
+                            sensor,
+                        )?))
+                    }
+                }
             }
             Self::Bimorph(s) => {
                 let params = BimorphParams {
