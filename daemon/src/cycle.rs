@@ -749,7 +749,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         self.out.end == EndReason::Completed
     }
 
-    /// The safe state, whatever happened, and the run's totals.
+    /// Puts the outputs at the safe value; the last frame of every run, completed or not.
     fn send_safe(&mut self) {
         let safe_frame = Downlink::new(
             DOWNLINK_SAFE,
@@ -759,6 +759,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         let _ = self.port.send(&safe_frame);
     }
 
+    /// The safe state, whatever happened, and the run's totals.
     fn finish(mut self) -> RunOutcome {
         let now = self.clock.now();
         let began = if self.realtime {
