@@ -54,6 +54,20 @@ impl Emulator {
     fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
+
+    /// The log once it satisfies `done` (or after a bound, for the assertion to show). The
+    /// emulator logs a change after the reply has gone, so a host that has its answer may
+    /// read the log a moment too early.
+    fn log_once(&self, done: impl Fn(&str) -> bool) -> String {
+        let until = Instant::now() + Duration::from_secs(10);
+        loop {
+            let text = self.log_text();
+            if done(&text) || Instant::now() >= until {
+                return text;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
 }
 
 impl Drop for Emulator {
@@ -98,7 +112,10 @@ fn exchanges_round_trip_and_the_plant_moves_once_per_apply() {
         b.stats().timeouts + b.stats().bad_frames + b.stats().stale,
         0
     );
-    let log = emu.log_text();
+    let back_to_safe = |log: &str| {
+        log.contains("state=live") && log.lines().last().is_some_and(|l| l.contains("state=safe"))
+    };
+    let log = emu.log_once(back_to_safe);
     assert!(log.contains("state=live"), "{log}");
     assert!(log.lines().last().unwrap().contains("state=safe"), "{log}");
 }
