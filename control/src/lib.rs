@@ -17,6 +17,7 @@
 //! - [`reference`](mod@reference), [`sim`], [`metrics`]: trajectories, the closed loop, statistics.
 //! - [`hwang`]: Hwang, Jan & Chen's P-246.70 model, forward control and IVSC.
 //! - [`spec`]: serde specifications used by experiment files.
+//! - [`tuning`]: the numbers a running experiment may change, with their ranges.
 //!
 //! The published results these reproduce live in the `hil-reproduce` crate.
 #![deny(missing_docs)]
@@ -41,6 +42,7 @@ pub mod sim;
 pub mod smc;
 pub mod spec;
 pub mod tf_controller;
+pub mod tuning;
 
 pub use error::ParamError;
 
@@ -82,6 +84,18 @@ pub trait Controller: Send {
     fn velocity(&mut self, _y_dot: f64) {}
     /// Returns to the initial state (as after construction).
     fn reset(&mut self);
+    /// The numbers of this controller a running experiment may change. Default: none.
+    fn tunables(&self) -> &'static [tuning::Tunable] {
+        &[]
+    }
+    /// The value of tunable `index` (NaN for an index it does not have).
+    fn tunable_value(&self, _index: usize) -> f64 {
+        f64::NAN
+    }
+    /// Sets tunable `index` to `value`, already checked with [`tuning::Tunable::check`],
+    /// between two steps. Where the controller has an integrator it is re-seeded so the
+    /// command does not jump. Never allocates; an index it does not have is ignored.
+    fn retune_one(&mut self, _index: usize, _value: f64) {}
 }
 
 /// One plant model advanced in discrete time by exactly one sample period per step,

@@ -320,6 +320,11 @@ impl DiscreteSs {
         self.x.copy_from_slice(x);
     }
 
+    /// Multiplies the state by `factor` (in place, no allocation).
+    pub fn scale_state(&mut self, factor: f64) {
+        self.x.iter_mut().for_each(|x| *x *= factor);
+    }
+
     /// Zeroes the state.
     pub fn reset(&mut self) {
         self.x.fill(0.0);

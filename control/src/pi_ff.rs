@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{finite, non_negative, sample_period, ParamError};
 use crate::hysteresis::PiInverse;
+use crate::tuning::Tunable;
 use crate::{Controller, CycleInput};
 
 /// How the integrator `x' = e` is discretised. At sample k the controller uses
@@ -70,6 +71,13 @@ impl PiFfParams {
         self.integrator
     }
 }
+
+/// What a running experiment may change: the checks of [`PiFfParams::new`].
+static PI_FF_TUNABLES: [Tunable; 3] = [
+    Tunable::non_negative("kp"),
+    Tunable::non_negative("ki"),
+    Tunable::finite("g"),
+];
 
 /// PI + feedforward + optional hysteresis inverse. Output: `v` (volts) with an inverse,
 /// else `u_d`.
@@ -173,6 +181,26 @@ impl Controller for PiFf {
         s.out
     }
 
+    fn tunables(&self) -> &'static [Tunable] {
+        &PI_FF_TUNABLES
+    }
+
+    fn tunable_value(&self, index: usize) -> f64 {
+        let p = &self.params;
+        [p.kp, p.ki, p.g].get(index).copied().unwrap_or(f64::NAN)
+    }
+
+    fn retune_one(&mut self, index: usize, value: f64) {
+        let mut p = self.params;
+        match index {
+            0 => p.kp = value,
+            1 => p.ki = value,
+            2 => p.g = value,
+            _ => return,
+        }
+        self.retune(p);
+    }
+
     fn applied(&mut self, u: f64) {
         let s = &mut self.state;
         let clipped_down = u < s.out && s.increment > 0.0;
@@ -226,6 +254,40 @@ mod tests {
         let after = c.step(&input(1.0, 0.5 + 1e-3 * 500.0));
         // Only this sample's own change (e moved by 1e-3, one integrator increment).
         assert!((after - before).abs() < 5e-3, "{before} -> {after}");
+    }
+
+    #[test]
+    fn each_named_gain_changes_alone_and_without_a_bump() {
+        let p = PiFfParams::new(3.0, 50.0, 1.0, Integrator::Trapezoidal).unwrap();
+        let mut c = PiFf::new(p, 1e-4, None).unwrap();
+        let names: Vec<_> = c.tunables().iter().map(|t| t.name).collect();
+        assert_eq!(names, ["kp", "ki", "g"]);
+        let mut k = 0;
+        let mut y = || {
+            k += 1;
+            0.5 + 1e-4 * k as f64
+        };
+        for _ in 0..200 {
+            c.step(&input(1.0, y()));
+        }
+        for (i, value) in [(0, 0.5), (1, 120.0), (2, 0.8)] {
+            let before = c.step(&input(1.0, y()));
+            c.retune_one(i, value);
+            assert_eq!(c.tunable_value(i), value);
+            let after = c.step(&input(1.0, y()));
+            let next = c.step(&input(1.0, y()));
+            // The step across the change is an ordinary step of the new gains (this
+            // sample's own change of e and one integrator increment), not a jump.
+            let ordinary = (next - after).abs();
+            assert!(
+                (after - before).abs() <= 1.5 * ordinary,
+                "{i}: {before} -> {after} -> {next}"
+            );
+        }
+        assert_eq!(c.params().kp(), 0.5);
+        assert_eq!(c.params().ki(), 120.0);
+        assert_eq!(c.params().g(), 0.8);
+        assert!(c.tunable_value(3).is_nan());
     }
 
     #[test]

@@ -3,6 +3,7 @@
 use std::f64::consts::{PI, TAU};
 
 use crate::error::{finite, non_negative, ParamError};
+use crate::tuning::Tunable;
 
 /// A reference value and its analytic derivatives.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -44,6 +45,12 @@ pub enum Waveform {
     /// phase are ignored, its offset is added.
     Excitation(crate::excitation::Excitation),
 }
+
+static PERIODIC_TUNABLES: [Tunable; 3] = [
+    Tunable::non_negative("amplitude"),
+    Tunable::non_negative("frequency"),
+    Tunable::finite("offset"),
+];
 
 /// `r(t) = offset + amplitude · shape(2π·frequency·t + phase)`.
 ///
@@ -132,6 +139,41 @@ impl Reference {
         }
     }
 
+    /// The numbers a running experiment may change: amplitude, frequency and offset of a
+    /// periodic shape, the offset alone of any other.
+    pub fn tunables(&self) -> &'static [Tunable] {
+        match self.waveform {
+            Waveform::Sine | Waveform::Triangle | Waveform::Sawtooth => &PERIODIC_TUNABLES,
+            _ => &PERIODIC_TUNABLES[2..],
+        }
+    }
+
+    /// The value of tunable `index` of [`Reference::tunables`] (NaN if none).
+    pub fn tunable_value(&self, index: usize) -> f64 {
+        match self.tunables().get(index).map(|t| t.name) {
+            Some("amplitude") => self.amplitude,
+            Some("frequency") => self.frequency,
+            Some("offset") => self.offset,
+            _ => f64::NAN,
+        }
+    }
+
+    /// Sets tunable `index` to `value` (checked) from time `t` on. A new frequency keeps
+    /// the phase the old one had reached at `t`, so `r` does not jump; a new amplitude or
+    /// offset moves `r` at once, as asked. Never allocates.
+    pub fn retune_one(&mut self, index: usize, value: f64, t: f64) {
+        match self.tunables().get(index).map(|t| t.name) {
+            Some("amplitude") => self.amplitude = value,
+            Some("frequency") => {
+                // θ = 2π f t + φ continues at t: φ' = φ + 2π (f − f') t, kept in [0, 2π).
+                self.phase = (self.phase + TAU * (self.frequency - value) * t).rem_euclid(TAU);
+                self.frequency = value;
+            }
+            Some("offset") => self.offset = value,
+            _ => {}
+        }
+    }
+
     /// The reference and its derivatives at time `t`. Never allocates.
     pub fn eval(&self, t: f64) -> RefSample {
         let w = TAU * self.frequency;
@@ -186,6 +228,31 @@ impl Reference {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_new_frequency_continues_the_phase_and_offset_alone_is_tunable_elsewhere() {
+        let mut r = Reference::sine(10.0, 50.0, 5.0, 0.3).unwrap();
+        let names: Vec<_> = r.tunables().iter().map(|t| t.name).collect();
+        assert_eq!(names, ["amplitude", "frequency", "offset"]);
+        let t = 0.123_456;
+        let before = r.eval(t).r;
+        r.retune_one(1, 80.0, t);
+        assert!(
+            (r.eval(t).r - before).abs() < 1e-9,
+            "{before} {}",
+            r.eval(t).r
+        );
+        assert_eq!(r.tunable_value(1), 80.0);
+        // A period later at the new frequency, the same value again.
+        assert!((r.eval(t + 1.0 / 80.0).r - before).abs() < 1e-9);
+        r.retune_one(0, 20.0, t);
+        r.retune_one(2, -1.0, t);
+        assert_eq!((r.tunable_value(0), r.tunable_value(2)), (20.0, -1.0));
+        let c = Reference::constant(3.0).unwrap();
+        assert_eq!(c.tunables().len(), 1);
+        assert_eq!(c.tunables()[0].name, "offset");
+        assert!(c.tunable_value(1).is_nan());
+    }
 
     fn numeric_check(r: &Reference, t0: f64, t1: f64) {
         let h = 1e-7;

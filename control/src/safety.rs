@@ -123,6 +123,18 @@ impl<C: Controller> Controller for SafetyWrapper<C> {
         self.inner.reset();
         self.last = Self::rest(&self.limits);
     }
+
+    fn tunables(&self) -> &'static [crate::tuning::Tunable] {
+        self.inner.tunables()
+    }
+
+    fn tunable_value(&self, index: usize) -> f64 {
+        self.inner.tunable_value(index)
+    }
+
+    fn retune_one(&mut self, index: usize, value: f64) {
+        self.inner.retune_one(index, value)
+    }
 }
 
 impl Controller for Box<dyn Controller> {
@@ -143,6 +155,15 @@ impl Controller for Box<dyn Controller> {
     }
     fn reset(&mut self) {
         (**self).reset()
+    }
+    fn tunables(&self) -> &'static [crate::tuning::Tunable] {
+        (**self).tunables()
+    }
+    fn tunable_value(&self, index: usize) -> f64 {
+        (**self).tunable_value(index)
+    }
+    fn retune_one(&mut self, index: usize, value: f64) {
+        (**self).retune_one(index, value)
     }
 }
 

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{finite, non_negative, positive, sample_period, ParamError};
 use crate::hysteresis::PiInverse;
+use crate::tuning::Tunable;
 use crate::{Controller, CycleInput};
 
 /// Where the controller takes `ẏ` from.
@@ -40,6 +41,15 @@ pub enum VelocitySource {
     /// fallback.
     Plant,
 }
+
+/// What a running experiment may change: the checks of [`SmcParams::new`].
+static SMC_TUNABLES: [Tunable; 3] = [
+    Tunable::closed("k0", 0.0, 1.0)
+        .below(1.0)
+        .because("eq. 4.17 divides by 1 − k0"),
+    Tunable::non_negative("k1"),
+    Tunable::positive("mu"),
+];
 
 /// Validated parameters of [`Smc`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -117,6 +127,12 @@ impl SmcParams {
     /// `(σ0, σ1, μ)`.
     pub fn surface(&self) -> (f64, f64, f64) {
         (self.sigma0, self.sigma1, self.mu)
+    }
+
+    /// `β` of eq. (4.17) for the equivalent control `u_eq`.
+    #[inline]
+    fn switching_gain(&self, u_eq: f64) -> f64 {
+        (self.k1 + self.k0 * u_eq.abs()) / (1.0 - self.k0) + self.b0
     }
 
     /// `(k0, k1)` of the inversion-error bound.
@@ -230,6 +246,7 @@ struct State {
     out: f64,
     s: f64,
     beta: f64,
+    u_eq: f64,
     offered: Option<f64>,
     fallbacks: u64,
     started: bool,
@@ -354,13 +371,50 @@ impl Controller for Smc {
         } else {
             0.0
         };
-        s.beta = (p.k1 + p.k0 * u_eq.abs()) / (1.0 - p.k0) + p.b0;
+        s.u_eq = u_eq;
+        s.beta = p.switching_gain(u_eq);
         s.u_d = u_eq - s.beta * sat(s.s / p.mu);
         s.out = match &mut self.inverse {
             Some(inv) => inv.apply(s.u_d),
             None => s.u_d,
         };
         s.out
+    }
+
+    fn tunables(&self) -> &'static [Tunable] {
+        &SMC_TUNABLES
+    }
+
+    fn tunable_value(&self, index: usize) -> f64 {
+        let p = &self.params;
+        [p.k0, p.k1, p.mu].get(index).copied().unwrap_or(f64::NAN)
+    }
+
+    /// Inside the boundary layer the switching term `β s/μ` is kept across the change by
+    /// re-seeding the surface's integral; saturated (`|s| >= μ`) the term is `±β` and a
+    /// change of `β` shows in the command at once, as it must.
+    fn retune_one(&mut self, index: usize, value: f64) {
+        let mut p = self.params;
+        match index {
+            0 => p.k0 = value,
+            1 => p.k1 = value,
+            2 => p.mu = value,
+            _ => return,
+        }
+        let old = self.params;
+        let s = &mut self.state;
+        let x = s.s / old.mu;
+        let beta = p.switching_gain(s.u_eq);
+        if s.started && x.abs() < 1.0 && beta > 0.0 {
+            let term = s.beta * x;
+            let s_new = (term / beta).clamp(-1.0, 1.0) * p.mu;
+            let e2 = s.s - old.sigma1 * s.e1_prev - old.sigma0 * s.e0;
+            s.e0 = (s_new - e2 - old.sigma1 * s.e1_prev) / old.sigma0;
+            s.s = s_new;
+            s.increment = 0.0;
+        }
+        s.beta = beta;
+        self.params = p;
     }
 
     fn applied(&mut self, u: f64) {
@@ -461,6 +515,40 @@ mod tests {
         println!("50 Hz, 25 µm: max |e| observer {obs:.4} µm, true velocity {plant:.4} µm");
         assert!(obs < 0.3 && plant < 0.3, "{obs} {plant}");
         assert_eq!(fallbacks, 0);
+    }
+
+    #[test]
+    fn k0_k1_and_mu_change_in_a_running_loop_without_a_jump_in_u() {
+        let ts = 5e-6;
+        let mut plant = nano_op65(&NanoOp65Options::default(), ts).unwrap();
+        let inv = PiInverse::new(&nano_op65_hysteresis(Default::default()));
+        let mut c = Smc::new(SmcParams::edardar_4_5(), ts, Some(inv)).unwrap();
+        let r = Reference::sine(25.0, 50.0, 25.0, 0.0).unwrap();
+        let names: Vec<_> = c.tunables().iter().map(|t| t.name).collect();
+        assert_eq!(names, ["k0", "k1", "mu"]);
+        let changes = [(4_000, 2, 2e4), (6_000, 1, 5.0), (8_000, 0, 0.05)];
+        let mut u_prev = f64::NAN;
+        let mut largest: f64 = 0.0;
+        for k in 0..10_000 {
+            if let Some(&(_, i, v)) = changes.iter().find(|c| c.0 == k) {
+                c.retune_one(i, v);
+                assert_eq!(c.tunable_value(i), v);
+            }
+            let t = k as f64 * ts;
+            let (_, u) = crate::sim::loop_step(&mut plant, &mut c, &r.eval(t), t);
+            let du = (u - u_prev).abs();
+            if changes.iter().any(|c| c.0 == k) {
+                assert!(
+                    du <= largest,
+                    "cycle {k}: |Δu| {du} V, largest before {largest} V"
+                );
+            } else if k > 2_000 {
+                largest = largest.max(du);
+            }
+            u_prev = u;
+        }
+        assert_eq!(c.params().bound(), (0.05, 5.0));
+        assert_eq!(c.params().surface().2, 2e4);
     }
 
     #[test]

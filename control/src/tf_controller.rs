@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{finite, positive, sample_period, ParamError};
 use crate::hysteresis::PiInverse;
 use crate::linear::{ContinuousSs, DiscreteSs};
+use crate::tuning::Tunable;
 use crate::{Controller, CycleInput};
 
 /// How a continuous-time `K(s)` becomes a difference equation.
@@ -200,8 +201,13 @@ pub struct LinearController {
     /// `params.sys` carries the controller state.
     ts: f64,
     inverse: Option<PiInverse>,
+    /// Loop gain on the feedback path, 1 unless changed while running.
+    gain: f64,
     state: State,
 }
+
+/// What a running experiment may change: the loop gain `k` of `u_d = g r + k K(z) e`.
+static LINEAR_TUNABLES: [Tunable; 1] = [Tunable::finite("gain")];
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 struct State {
@@ -222,6 +228,7 @@ impl LinearController {
             params,
             ts,
             inverse,
+            gain: 1.0,
             state: State::default(),
         }
     }
@@ -254,20 +261,21 @@ impl LinearController {
         }
         let s = self.state;
         let old = &self.params;
-        let old_next = old.sys.output(s.e_prev) + old.feedforward_gain * s.r_prev;
+        let k = self.gain;
+        let old_next = k * old.sys.output(s.e_prev) + old.feedforward_gain * s.r_prev;
         let mut sys = new.sys.clone();
         if sys.order() == old.sys.order() {
             sys.set_state(old.sys.state());
         } else {
             sys.reset();
         }
-        let gap = old_next - (sys.output(s.e_prev) + new.feedforward_gain * s.r_prev);
+        let gap = old_next - (k * sys.output(s.e_prev) + new.feedforward_gain * s.r_prev);
         let (_, _, c, _) = sys.matrices();
         let cc = c.norm_squared();
-        if cc > 0.0 && gap != 0.0 {
+        if cc > 0.0 && gap != 0.0 && k != 0.0 {
             let mut x = sys.state().to_vec();
             for (xi, ci) in x.iter_mut().zip(c.iter()) {
-                *xi += gap * ci / cc;
+                *xi += gap * ci / (cc * k);
             }
             sys.set_state(&x);
         }
@@ -291,7 +299,7 @@ impl Controller for LinearController {
     fn step(&mut self, input: &CycleInput) -> f64 {
         let e = input.r - input.y;
         let s = &mut self.state;
-        let fb = self.params.sys.step(e);
+        let fb = self.gain * self.params.sys.step(e);
         s.u_d = self.params.feedforward_gain * input.r + fb;
         s.e_prev = e;
         s.r_prev = input.r;
@@ -302,8 +310,33 @@ impl Controller for LinearController {
         s.out
     }
 
+    fn tunables(&self) -> &'static [Tunable] {
+        &LINEAR_TUNABLES
+    }
+
+    fn tunable_value(&self, index: usize) -> f64 {
+        if index == 0 {
+            self.gain
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// The state is scaled by `old/new`, so what it carries of past errors reaches the
+    /// output as before and only new errors see the new gain; a gain of 0 keeps it.
+    fn retune_one(&mut self, index: usize, value: f64) {
+        if index != 0 {
+            return;
+        }
+        if value != 0.0 {
+            self.params.sys.scale_state(self.gain / value);
+        }
+        self.gain = value;
+    }
+
     fn reset(&mut self) {
         self.params.sys.reset();
+        self.gain = 1.0;
         self.state = State::default();
         if let Some(inv) = &mut self.inverse {
             inv.reset();
@@ -507,6 +540,33 @@ mod tests {
             "{want} -> {after} (bound {bound})"
         );
         assert_eq!(c.params().discrete().order(), 1);
+    }
+
+    #[test]
+    fn a_gain_change_reaches_new_errors_only() {
+        // Strictly proper K: the state alone makes the next output, so scaling it keeps
+        // the output where it was and the new gain acts from the next error on.
+        let sys = LinearSystem::TransferFunction {
+            num: &[2700.0, 1.62e6],
+            den: &[1.0, 376.0, 4.1e4],
+        };
+        let p = LinearParams::new(&sys, continuous(Discretisation::Zoh), 0.0, 1e-4).unwrap();
+        let mut c = LinearController::new("linear", p.clone(), None);
+        let mut reference = LinearController::new("linear", p, None);
+        assert_eq!(c.tunables()[0].name, "gain");
+        for k in 0..2000 {
+            driven(&mut c, k);
+            driven(&mut reference, k);
+        }
+        c.retune_one(0, 2.5);
+        assert_eq!(c.tunable_value(0), 2.5);
+        let (a, b) = (driven(&mut c, 2000), driven(&mut reference, 2000));
+        assert!((a - b).abs() <= 1e-12 * b.abs(), "{b} -> {a}");
+        // Then the difference grows from the new errors, 1.5 times the old gain's share.
+        let (a, b) = (driven(&mut c, 2001), driven(&mut reference, 2001));
+        assert!(a != b);
+        c.reset();
+        assert_eq!(c.tunable_value(0), 1.0);
     }
 
     #[test]
