@@ -52,6 +52,20 @@ enum Cmd {
     Status,
     /// Stop the running experiment (outputs go safe, the summary is kept).
     Stop,
+    /// Change a number of the running experiment (kp, ki, g; the SMC's k0, k1, mu; a
+    /// linear controller's gain; reference.amplitude, .frequency, .offset), checked as
+    /// the file's value would be, bumpless, at a cycle boundary. With no NAME, list them.
+    Set {
+        /// What to change; absent: list what the running experiment can change.
+        name: Option<String>,
+        /// The new value.
+        #[arg(allow_negative_numbers = true)]
+        value: Option<f64>,
+        /// Take effect at this cycle (default: the next); a lockstep run with changes at
+        /// named cycles is reproduced by the same changes as `[[tuning]]`.
+        #[arg(long)]
+        at_cycle: Option<u64>,
+    },
     /// Stop everything and end the daemon.
     Shutdown,
     /// Start hil-daemon and hil-plant-sim as children, run the default experiment (or the
@@ -226,6 +240,11 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
             Ok(0)
         }
         Cmd::Stop => simple(rig, CONTROL_STOP),
+        Cmd::Set {
+            name,
+            value,
+            at_cycle,
+        } => set(rig, name, value, at_cycle),
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
         Cmd::Report(args) => report::report(args),
         Cmd::Identify(args) => identify::identify(args),
@@ -293,6 +312,50 @@ fn call(ep: &Endpoint, command: u32, text: &str) -> Result<Box<ControlAnswer>> {
         bail!("the daemon refused: {}", ans.validated_text()?);
     }
     Ok(ans)
+}
+
+fn set(rig: &str, name: Option<String>, value: Option<f64>, at_cycle: Option<u64>) -> Result<i32> {
+    let ep = Endpoint::new(rig, &client_name())?;
+    let Some(name) = name else {
+        let ans = call(&ep, CONTROL_STATUS, "")?;
+        let v: serde_json::Value = serde_json::from_str(ans.validated_text()?)?;
+        let Some(list) = v["parameters"].as_array() else {
+            bail!("nothing is running: a change applies to a running experiment");
+        };
+        for p in list {
+            println!(
+                "{:<22} {:>14}   ({})",
+                p["name"].as_str().unwrap_or("?"),
+                p["value"].as_f64().map_or("?".into(), |x| format!("{x}")),
+                p["range"].as_str().unwrap_or("")
+            );
+        }
+        return Ok(0);
+    };
+    let Some(value) = value else {
+        bail!("give the new value: hil set {name} VALUE");
+    };
+    let who = format!(
+        "hil set ({})",
+        std::env::var("USER").unwrap_or_else(|_| "unknown user".into())
+    );
+    let mut req = serde_json::json!({ "name": name, "value": value, "who": who });
+    if let Some(k) = at_cycle {
+        req["at_cycle"] = k.into();
+    }
+    let ans = call(&ep, CONTROL_SET, &req.to_string())?;
+    let v: serde_json::Value = serde_json::from_str(ans.validated_text()?)?;
+    let old = v["old"].as_f64().unwrap_or(f64::NAN);
+    match (v["pending"].as_bool(), v["k"].as_u64()) {
+        (Some(true), Some(k)) => println!("{name}: {old} -> {value} at cycle {k} (scheduled)"),
+        (Some(true), None) => println!("{name}: {old} -> {value} sent, not yet applied"),
+        (_, k) => println!(
+            "{name}: {old} -> {value} at cycle {} of run {}",
+            k.map_or("?".into(), |k| k.to_string()),
+            ans.run_id
+        ),
+    }
+    Ok(0)
 }
 
 fn simple(rig: &str, command: u32) -> Result<i32> {

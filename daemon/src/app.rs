@@ -8,8 +8,9 @@ use std::time::Duration;
 
 use crate::config::{DaemonConfig, OnPeerLost, DEFAULT_DAEMON_CONFIG};
 use crate::cycle::{EndReason, RunControl};
-use crate::experiment::Experiment;
+use crate::experiment::{Experiment, Mode};
 use crate::service::{rt_request, spawn_cycle_thread, CycleThread, Finished, Job};
+use crate::tuning::{ChangeRecord, Knobs, Mailbox, SetRequest};
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use hil_exchange::{ControlServer, Endpoint};
@@ -176,6 +177,24 @@ struct Running {
     total: u64,
     name: String,
     id: u64,
+    mode: Mode,
+    rate_hz: f64,
+    /// Where changes go to the cycle, and come back applied.
+    mailbox: Mailbox,
+    /// What may change, with the values as last applied.
+    knobs: Knobs,
+    /// The changes applied so far, by their mailbox ids.
+    changes: Vec<(u64, ChangeRecord)>,
+}
+
+impl Running {
+    /// Takes in what the cycle applied since the last look.
+    fn drain_changes(&mut self) {
+        for a in self.mailbox.applied() {
+            self.knobs.note(&a);
+            self.changes.push((a.change.id, ChangeRecord::from(&a)));
+        }
+    }
 }
 
 struct ServiceState {
@@ -198,6 +217,12 @@ impl ServiceState {
 
     /// The running run has ended: it moves to the kept list, the oldest beyond
     /// [`KEEP_FINISHED`] drops out.
+    fn drain_changes(&mut self) {
+        if let Some(r) = self.running.as_mut() {
+            r.drain_changes();
+        }
+    }
+
     fn finish(&mut self, fin: Finished) {
         let id = self.running.take().map_or(0, |r| r.id);
         self.done.push_back((id, fin));
@@ -239,6 +264,7 @@ fn serve(
                 break;
             }
         }
+        st.drain_changes();
         server.serve(|req, ans| handle(req, ans, &mut st, cycle, cfg))?;
         if shutdown.load(Ordering::Relaxed) && st.running.is_none() {
             break;
@@ -291,7 +317,11 @@ fn submit(
         .admits(&exp.file.limits)
         .map_err(|e| refused(e.to_string()))?;
     check_recording_space(cfg, &exp).map_err(refused)?;
-    let prepared = exp.prepare().map_err(|e| refused(e.to_string()))?;
+    let mut prepared = exp.prepare().map_err(|e| refused(e.to_string()))?;
+    let Some(mailbox) = prepared.mailbox.take() else {
+        return Err(refused("its changes' mailbox was taken".into()));
+    };
+    let knobs = prepared.knobs.clone();
     let control = Arc::new(RunControl::default());
     let total = exp.cycles;
     cycle
@@ -308,6 +338,11 @@ fn submit(
         total,
         name: name.clone(),
         id,
+        mode: exp.file.mode,
+        rate_hz: exp.file.rate_hz,
+        mailbox,
+        knobs,
+        changes: Vec::new(),
     });
     Ok((
         id,
@@ -316,6 +351,70 @@ fn submit(
             exp.file.rate_hz, exp.file.mode
         ),
     ))
+}
+
+/// How long a change for the next cycles is waited for before the answer says it is
+/// still on its way (a run that ends first never applies it: its summary says so).
+const SET_WAIT: Duration = Duration::from_secs(2);
+
+/// Checks a change as the experiment file's value would be, sends it to the cycle and
+/// answers (JSON) with the cycle k it took effect at, or that it waits for a later cycle.
+fn set(text: &str, st: &mut ServiceState, about: u64) -> Result<String, String> {
+    let req: SetRequest = serde_json::from_str(text).map_err(|e| {
+        format!(
+            "bad change request ({e}); send {{\"name\": \"kp\", \"value\": 1.5}}, \
+             optionally with \"at_cycle\" and \"who\""
+        )
+    })?;
+    let r = match st.running.as_mut() {
+        Some(r) if about == 0 || about == r.id => r,
+        Some(r) => return Err(format!("run {about} is not running (run {} is)", r.id)),
+        None => return Err("nothing is running: a change applies to a running experiment".into()),
+    };
+    r.drain_changes();
+    let done = r.control.cycles_done.load(Ordering::Relaxed);
+    if let Some(at) = req.at_cycle {
+        if at >= r.total {
+            return Err(format!(
+                "at_cycle = {at} is beyond the run's {} cycles",
+                r.total
+            ));
+        }
+        if at < done {
+            return Err(format!(
+                "at_cycle = {at} has passed: the run is at cycle {done}"
+            ));
+        }
+    }
+    let who = req.who.as_deref().unwrap_or("a control client");
+    let change = r
+        .knobs
+        .change(&req.name, req.value, who, req.at_cycle.unwrap_or(0))?;
+    let old = r
+        .knobs
+        .list()
+        .iter()
+        .find(|k| k.name == req.name)
+        .map_or(f64::NAN, |k| k.value);
+    let id = r.mailbox.send(change)?;
+    let until = std::time::Instant::now() + SET_WAIT;
+    loop {
+        r.drain_changes();
+        if let Some((_, c)) = r.changes.iter().rev().find(|c| c.0 == id) {
+            return Ok(serde_json::json!({
+                "name": c.name, "old": c.old, "new": c.new, "k": c.k, "run_id": r.id, "change": id,
+            })
+            .to_string());
+        }
+        if std::time::Instant::now() >= until {
+            return Ok(serde_json::json!({
+                "name": req.name, "old": old, "new": req.value, "k": req.at_cycle,
+                "run_id": r.id, "change": id, "pending": true,
+            })
+            .to_string());
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
 }
 
 fn handle(
@@ -356,6 +455,10 @@ fn handle(
             }
             None => return refuse(ans, "nothing is running"),
         },
+        CONTROL_SET => match set(text, st, about) {
+            Ok(msg) => ans.set_text_lossy(&msg),
+            Err(msg) => return refuse(ans, &msg),
+        },
         CONTROL_SHUTDOWN => {
             if let Some(r) = &st.running {
                 r.control.stop.store(true, Ordering::SeqCst);
@@ -384,7 +487,15 @@ fn handle(
         if req.command == CONTROL_STATUS {
             // The idle heartbeat pauses during a run; its "last answer" would be stale.
             ans.set_text_lossy(
-                &serde_json::json!({ "running": r.name, "run_id": r.id }).to_string(),
+                &serde_json::json!({
+                    "running": r.name,
+                    "run_id": r.id,
+                    "mode": r.mode,
+                    "rate_hz": r.rate_hz,
+                    "parameters": r.knobs.list(),
+                    "changes": r.changes.iter().map(|c| &c.1).collect::<Vec<_>>(),
+                })
+                .to_string(),
             );
         }
     } else if let Some((id, fin)) = finished {
@@ -511,6 +622,93 @@ mod tests {
             write_error: None,
             fallback: None,
         }
+    }
+
+    #[test]
+    fn a_change_is_checked_sent_to_the_cycle_and_answered_with_its_cycle() {
+        let mut rig = Rig::new();
+        let a = rig.ask(CONTROL_SET, 0, r#"{"name": "kp", "value": 1}"#);
+        assert_eq!(a.code, ANSWER_REFUSED);
+        assert!(
+            Rig::text(&a).starts_with("nothing is running"),
+            "{}",
+            Rig::text(&a)
+        );
+        let a = rig.ask(CONTROL_SUBMIT, 0, &experiment("tuned-"));
+        assert_eq!(a.code, ANSWER_OK, "{}", Rig::text(&a));
+        let job = rig.jobs.try_recv().unwrap();
+        // A stand-in for the cycle: takes changes at each boundary, as the real one does.
+        let control = job.control.clone();
+        let cycle = std::thread::spawn(move || {
+            let mut p = job.prepared;
+            let mut k = 0;
+            while !job.control.stop.load(Ordering::Relaxed) {
+                p.inbox
+                    .apply(k, k as f64 * 5e-6, &mut *p.controller, &mut p.reference);
+                k += 1;
+                job.control.cycles_done.store(k, Ordering::Relaxed);
+                std::thread::sleep(Duration::from_micros(50));
+            }
+            p.inbox.records()
+        });
+        let a = rig.ask(
+            CONTROL_SET,
+            0,
+            r#"{"name": "kp", "value": 1.5, "who": "test"}"#,
+        );
+        assert_eq!(a.code, ANSWER_OK, "{}", Rig::text(&a));
+        let v: serde_json::Value = serde_json::from_str(&Rig::text(&a)).unwrap();
+        assert_eq!(
+            (v["old"].as_f64(), v["new"].as_f64()),
+            (Some(3.0), Some(1.5))
+        );
+        let k = v["k"].as_u64().unwrap();
+        assert!(v.get("pending").is_none(), "{v}");
+
+        for (req, why) in [
+            (
+                r#"{"name": "kp", "value": -2}"#,
+                "kp = -2 refused: must be finite and >= 0",
+            ),
+            (
+                r#"{"name": "mu", "value": 1}"#,
+                "\"mu\" is not a number this run can change",
+            ),
+            (r#"{"name": "kp"}"#, "bad change request"),
+            (
+                r#"{"name": "kp", "value": 1, "at_cycle": 0}"#,
+                "has passed: the run is at",
+            ),
+            (
+                r#"{"name": "kp", "value": 1, "at_cycle": 99999999}"#,
+                "beyond the run's",
+            ),
+            (
+                r#"{"name": "reference.frequency", "value": 1e6}"#,
+                "beyond Nyquist",
+            ),
+            ("kp=1", "bad change request"),
+        ] {
+            let a = rig.ask(CONTROL_SET, 0, req);
+            assert_eq!(a.code, ANSWER_REFUSED, "{req}");
+            assert!(Rig::text(&a).contains(why), "{req}: {}", Rig::text(&a));
+        }
+        let a = rig.ask(CONTROL_STATUS, 0, "");
+        let v: serde_json::Value = serde_json::from_str(&Rig::text(&a)).unwrap();
+        let kp = &v["parameters"][0];
+        assert_eq!(
+            (kp["name"].as_str(), kp["value"].as_f64()),
+            (Some("kp"), Some(1.5))
+        );
+        assert_eq!(kp["range"], ">= 0");
+        assert_eq!(v["changes"][0]["k"].as_u64(), Some(k));
+        assert_eq!(v["changes"][0]["who"], "test");
+        assert_eq!(v["mode"], "lockstep");
+
+        control.stop.store(true, Ordering::SeqCst);
+        let log = cycle.join().unwrap();
+        assert_eq!(log.len(), 1);
+        assert_eq!((log[0].k, log[0].new), (k, 1.5));
     }
 
     #[test]

@@ -179,6 +179,10 @@ pub struct RunOutcome {
     pub cycles_to_safe: Option<u64>,
     /// Wall time from the handshake's end to the closing SAFE frame, ns.
     pub elapsed_ns: u64,
+    /// The parameter changes applied, in order, each with the cycle it took effect at.
+    pub changes: Vec<crate::tuning::ChangeRecord>,
+    /// Changes sent for cycles the run never reached.
+    pub changes_unapplied: usize,
 }
 
 /// The clock the cycle reads and sleeps on. Real time uses CLOCK_MONOTONIC; tests
@@ -333,6 +337,8 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             timing: Timing::new(),
             cycles_to_safe: None,
             elapsed_ns: 0,
+            changes: Vec::new(),
+            changes_unapplied: 0,
         };
         let safe = f.limits.safe_output;
         let settling = f.evaluation.settling_band.map(SettlingTracker::new);
@@ -479,6 +485,14 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
     /// whether the run goes on.
     fn one_cycle(&mut self) -> bool {
         let (mut flags, wake_latency) = self.wait();
+        // Changes are taken at the boundary, before this cycle's reference and step.
+        let p = &mut *self.prep;
+        let t_k = self.k as f64 * self.ts;
+        if p.inbox
+            .apply(self.k, t_k, &mut *p.controller, &mut p.reference)
+        {
+            flags |= TELEMETRY_RETUNED;
+        }
         let deadline = self.start + self.k * self.period;
         // The deadline travels with the frames so an I/O process can sleep until just
         // before the next one; lockstep has none (0), its peer must answer at once.
@@ -776,6 +790,8 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         }
         self.out.metrics = self.acc.finish();
         self.out.settling_time_s = self.settling.and_then(|s| s.settling_time());
+        self.out.changes = self.prep.inbox.records();
+        self.out.changes_unapplied = self.prep.inbox.pending();
         self.out
     }
 }

@@ -2,6 +2,8 @@
 //! which mode and within which limits. Parsed from TOML, validated into [`Experiment`],
 //! then [`Experiment::prepare`]d into the preallocated state the cycle runs on.
 use hil_control::reference::Reference;
+
+use crate::tuning::{mailbox, Inbox, Knobs, Mailbox, ScheduledChange, MAX_CHANGES};
 use hil_control::spec::{ControllerSpec, ReferenceSpec};
 use hil_control::Controller;
 use serde::{Deserialize, Serialize};
@@ -201,6 +203,10 @@ pub struct ExperimentFile {
     pub reference: ReferenceSpec,
     /// The controller.
     pub controller: ControllerSpec,
+    /// Changes at given cycles (`[[tuning]]`: `at_cycle`, `name`, `value`), as a run's
+    /// manifest lists the changes made while it ran.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tuning: Vec<ScheduledChange>,
 }
 
 /// `[evaluation]`: the window of the tracking metrics (`skip_s` or `last_periods`, or
@@ -275,6 +281,13 @@ pub struct Prepared {
     /// Realtime: busy-wait this long before each deadline (0: sleep only). The daemon
     /// sets it from its wake-up plan; lockstep ignores it.
     pub wake_spin_ns: u64,
+    /// What a client may change while it runs, with the values at the start.
+    pub knobs: Knobs,
+    /// The control thread's end of the changes' mailbox, for whoever serves clients
+    /// (taken before the run is handed to the cycle).
+    pub mailbox: Option<Mailbox>,
+    /// The cycle's end.
+    pub inbox: Inbox,
 }
 
 impl Experiment {
@@ -369,9 +382,33 @@ impl Experiment {
             .reference
             .build_for(file.rate_hz, file.duration_s)
             .map_err(|e| bad(&e.field, e.reason.clone()))?;
-        file.controller
+        let controller = file
+            .controller
             .build(ts)
             .map_err(|e| bad(&e.field, e.reason.clone()))?;
+        if file.tuning.len() > MAX_CHANGES {
+            return Err(bad(
+                "tuning",
+                format!(
+                    "{} changes; a run takes at most {MAX_CHANGES}",
+                    file.tuning.len()
+                ),
+            ));
+        }
+        let knobs = Knobs::of_rate(file.rate_hz, &*controller, &reference);
+        let mut last = 0;
+        for (i, c) in file.tuning.iter().enumerate() {
+            let at = |what: String| bad(&format!("tuning[{i}]"), what);
+            knobs.check(&c.name, c.value).map_err(at)?;
+            if c.at_cycle >= cycles || c.at_cycle < last {
+                return Err(at(format!(
+                    "at_cycle = {} must be in [{last}, {cycles}): after the change before it \
+                     and within the run's {cycles} cycles",
+                    c.at_cycle
+                )));
+            }
+            last = c.at_cycle;
+        }
         if let Some(b) = file.evaluation.settling_band {
             if !(b.is_finite() && b > 0.0) {
                 return Err(bad(
@@ -429,17 +466,32 @@ impl Experiment {
     }
 
     /// Builds the controller and reference for a run.
+    /// The changes of `[[tuning]]` are in the mailbox already, for their cycles.
     pub fn prepare(&self) -> Result<Prepared, ConfigError> {
         let bad = |e: hil_control::ParamError| invalid("experiment", &e.field, e.reason);
+        let controller = self.file.controller.build(self.ts()).map_err(bad)?;
+        let reference = self
+            .file
+            .reference
+            .build_for(self.file.rate_hz, self.file.duration_s)
+            .map_err(bad)?;
+        let knobs = Knobs::of(self, &*controller, &reference);
+        let (mut mailbox, inbox) = mailbox();
+        for (i, c) in self.file.tuning.iter().enumerate() {
+            let refused = |e: String| invalid("experiment", &format!("tuning[{i}]"), e);
+            let change = knobs
+                .change(&c.name, c.value, "experiment file", c.at_cycle)
+                .map_err(refused)?;
+            mailbox.send(change).map_err(refused)?;
+        }
         Ok(Prepared {
             experiment: self.clone(),
-            controller: self.file.controller.build(self.ts()).map_err(bad)?,
-            reference: self
-                .file
-                .reference
-                .build_for(self.file.rate_hz, self.file.duration_s)
-                .map_err(bad)?,
+            controller,
+            reference,
             wake_spin_ns: 0,
+            knobs,
+            mailbox: Some(mailbox),
+            inbox,
         })
     }
 }

@@ -12,5 +12,6 @@ pub mod experiment_text;
 pub mod service;
 pub mod summary;
 pub mod timing;
+pub mod tuning;
 
 pub use error::ConfigError;

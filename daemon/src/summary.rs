@@ -69,6 +69,14 @@ pub struct RunSummary {
     /// The channels it declared: what each input and output is.
     #[serde(default)]
     pub io_channels: Vec<ChannelEntry>,
+    /// Parameter changes made while it ran (`hil set`, the console, `[[tuning]]`), each
+    /// with the cycle k it took effect at: give them back as `[[tuning]]` (at_cycle = k)
+    /// to run the same again.
+    #[serde(default)]
+    pub changes: Vec<crate::tuning::ChangeRecord>,
+    /// Changes sent for cycles the run never reached.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub changes_unapplied: usize,
     /// Samples that did not arrive in time.
     pub missed_samples: u64,
     /// Deadlines passed before their cycle could start.
@@ -218,6 +226,8 @@ impl RunSummary {
             fault: outcome.end.is_fault(),
             io_source: outcome.io_source.clone(),
             io_channels: ChannelEntry::list(outcome.io_channels.as_ref()),
+            changes: outcome.changes.clone(),
+            changes_unapplied: outcome.changes_unapplied,
             missed_samples: outcome.missed_samples,
             overruns: outcome.overruns,
             late_replies: outcome.late_replies,
@@ -387,6 +397,8 @@ pub(crate) mod tests {
             io_status_seen: 0,
             io_source: "test".into(),
             io_channels: None,
+            changes: Vec::new(),
+            changes_unapplied: 0,
             metrics,
             eval_start_s: 0.0,
             peak_abs_u_run: f64::INFINITY,
@@ -476,4 +488,8 @@ impl ChannelEntry {
             .map(|(i, c)| entry("output", i, c));
         ins.chain(outs).collect()
     }
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }

@@ -28,6 +28,11 @@ pub const CONTROL_SHUTDOWN: u32 = 5;
 /// `run_id` names the run.
 pub const CONTROL_SUBMIT: u32 = 6;
 
+/// Request: change a number of the running experiment. `text` is JSON: `{"name": "kp",
+/// "value": 1.5}`, optionally with `"at_cycle"` (the cycle it takes effect at; absent:
+/// the next) and `"who"`. The answer's JSON names the cycle `k` it took effect at.
+pub const CONTROL_SET: u32 = 7;
+
 /// Answer code: done.
 pub const ANSWER_OK: u32 = 0;
 /// Answer code: refused; the text says why.
@@ -152,7 +157,7 @@ impl ControlRequest {
         self.header.check(F)?;
         if !matches!(
             self.command,
-            CONTROL_STOP | CONTROL_STATUS | CONTROL_SHUTDOWN | CONTROL_SUBMIT
+            CONTROL_STOP | CONTROL_STATUS | CONTROL_SHUTDOWN | CONTROL_SUBMIT | CONTROL_SET
         ) {
             return Err(FrameError::UnknownKind {
                 frame: F,

@@ -15,6 +15,9 @@ pub const TELEMETRY_OVERRUN: u32 = 1 << 1;
 pub const TELEMETRY_LIMITED: u32 = 1 << 2;
 /// Telemetry flag: the loop is in its safe state.
 pub const TELEMETRY_SAFE: u32 = 1 << 3;
+/// Telemetry flag: a change of a controller or reference parameter took effect at this
+/// cycle (the run's summary and manifest say which).
+pub const TELEMETRY_RETUNED: u32 = 1 << 4;
 
 /// One control cycle.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]

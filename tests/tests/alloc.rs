@@ -11,6 +11,30 @@ static ALLOC: CountingAllocator = CountingAllocator::new();
 
 #[test]
 fn the_cycle_does_not_allocate() {
+    // A change taken at a cycle boundary (the mailbox's only work in the cycle) allocates
+    // nothing either; checked alone so nothing else in the run hides it.
+    let exp = table_3_1_experiment(50.0, 100_000.0, 0.05, 1.0);
+    let mut prep = exp.prepare().unwrap();
+    let mut mailbox = prep.mailbox.take().unwrap();
+    for k in 0..50 {
+        let change = prep
+            .knobs
+            .change("kp", 1.0 + k as f64, "test", k * 10)
+            .unwrap();
+        mailbox.send(change).unwrap();
+    }
+    let (taken, c) = count_in_this_thread(|| {
+        let p = &mut prep;
+        (0..1_000u64)
+            .filter(|&k| {
+                p.inbox
+                    .apply(k, k as f64 * 1e-5, &mut *p.controller, &mut p.reference)
+            })
+            .count()
+    });
+    assert_eq!(taken, 50);
+    assert_eq!((c.allocs, c.reallocs), (0, 0), "{c:?}");
+
     assert!(is_installed(), "counting allocator not installed");
     let rig = rig("alloc");
     let _sim = SimProcess::start(&rig, None);
@@ -26,6 +50,17 @@ fn the_cycle_does_not_allocate() {
         let exp = table_3_1_experiment(50.0, 100_000.0, cycles as f64 / 100_000.0, 1.0);
         assert_eq!(exp.cycles, cycles);
         let mut prep = exp.prepare().unwrap();
+        // Changes while it runs, the same in both lengths: taking them must cost nothing.
+        let mut mailbox = prep.mailbox.take().unwrap();
+        for (at, name, value) in [
+            (1_000, "kp", 2.0),
+            (2_000, "ki", 40.0),
+            (3_000, "reference.frequency", 60.0),
+            (4_000, "reference.amplitude", 20.0),
+        ] {
+            let change = prep.knobs.change(name, value, "test", at).unwrap();
+            mailbox.send(change).unwrap();
+        }
         let ctl = RunControl::default();
         forwarded += tap.discard();
         count_in_this_thread(|| {
@@ -47,6 +82,7 @@ fn the_cycle_does_not_allocate() {
         let (out, c) = measure(cycles);
         assert_eq!(out.end, EndReason::Completed, "{:?}", out.end);
         assert_eq!(out.cycles_done, cycles);
+        assert_eq!(out.changes.len(), 4, "{:?}", out.changes);
         println!("{cycles} cycles: {c:?}");
         counts.push((cycles, c));
     }
