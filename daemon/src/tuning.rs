@@ -135,6 +135,9 @@ pub struct Mailbox {
 pub struct Inbox {
     rx: rtrb::Consumer<Change>,
     tx: rtrb::Producer<Applied>,
+    /// Changes taken out of the ring whose cycle has not come; preallocated for
+    /// [`MAILBOX`], so one for a later cycle never holds back one for the next.
+    waiting: Vec<Change>,
     /// Every change applied this run, in order; preallocated for [`MAX_CHANGES`].
     log: Vec<Applied>,
 }
@@ -152,6 +155,7 @@ pub fn mailbox() -> (Mailbox, Inbox) {
         Inbox {
             rx,
             tx: back_tx,
+            waiting: Vec::with_capacity(MAILBOX),
             log: Vec::with_capacity(MAX_CHANGES),
         },
     )
@@ -182,8 +186,8 @@ impl Mailbox {
 
 impl Inbox {
     /// At the boundary of cycle `k` (experiment time `t`): applies every change due by
-    /// `k`, in the order sent. Returns whether any was. One atomic load when none waits;
-    /// no lock, no allocation.
+    /// `k`, earliest cycle first, then in the order sent. Returns whether any was. One
+    /// atomic load when none waits; no lock, no allocation.
     #[inline]
     pub fn apply(
         &mut self,
@@ -192,12 +196,24 @@ impl Inbox {
         controller: &mut dyn Controller,
         reference: &mut Reference,
     ) -> bool {
-        let mut any = false;
-        while let Ok(next) = self.rx.peek() {
-            if next.at_cycle > k {
-                break;
+        while self.waiting.len() < self.waiting.capacity() {
+            match self.rx.pop() {
+                Ok(c) => self.waiting.push(c),
+                Err(_) => break,
             }
-            let Ok(change) = self.rx.pop() else { break };
+        }
+        let mut any = false;
+        loop {
+            let due = self
+                .waiting
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.at_cycle <= k)
+                .min_by_key(|(_, c)| (c.at_cycle, c.id))
+                .map(|(i, _)| i);
+            let Some(i) = due else { break };
+            // Within capacity, shifting the rest down: no allocation.
+            let change = self.waiting.remove(i);
             let old = match change.target {
                 Target::Controller(i) => {
                     let old = controller.tunable_value(i);
@@ -228,7 +244,7 @@ impl Inbox {
 
     /// Changes sent but never applied: the run ended before their cycle.
     pub fn pending(&self) -> usize {
-        self.rx.slots()
+        self.waiting.len() + self.rx.slots()
     }
 }
 
@@ -475,6 +491,31 @@ mod tests {
         assert_eq!(log[2].who.len(), WHO_BYTES);
         assert_eq!(p.controller.tunable_value(1), 20.0);
         assert_eq!(inbox.pending(), 0);
+    }
+
+    #[test]
+    fn a_change_for_a_later_cycle_does_not_hold_back_one_for_the_next() {
+        let mut p = prepared("pi-ff");
+        let knobs = Knobs::of(&p.experiment, &*p.controller, &p.reference);
+        let (mut mb, mut inbox) = mailbox();
+        mb.send(knobs.change("kp", 1.0, "test", 100).unwrap())
+            .unwrap();
+        mb.send(knobs.change("ki", 2.0, "test", 0).unwrap())
+            .unwrap();
+        mb.send(knobs.change("g", 0.5, "test", 100).unwrap())
+            .unwrap();
+        let mut at = Vec::new();
+        for k in 0..200 {
+            if inbox.apply(k, 0.0, &mut *p.controller, &mut p.reference) {
+                at.push(k);
+            }
+        }
+        assert_eq!(at, [0, 100]);
+        let names: Vec<_> = inbox.records().into_iter().map(|r| (r.name, r.k)).collect();
+        assert_eq!(
+            names,
+            [("ki".into(), 0), ("kp".into(), 100), ("g".into(), 100)]
+        );
     }
 
     #[test]
