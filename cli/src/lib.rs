@@ -21,7 +21,7 @@ use shm_schema::*;
 
 pub mod freqresp;
 pub mod identify;
-mod report;
+pub mod report;
 
 #[derive(Parser, Debug)]
 #[command(name = "hil", version, about = "piezo-hil client")]

@@ -118,6 +118,58 @@ fn check_window(args: &ReportArgs) -> Result<()> {
 }
 
 /// Runs `hil report`.
+/// One chart of a report as written.
+#[derive(Clone, Debug)]
+pub struct Drawn {
+    /// File stem (`tracking`, `error-zoom`).
+    pub stem: String,
+    /// Its title.
+    pub title: String,
+    /// The PNG.
+    pub png: PathBuf,
+    /// Where its plot sits in the PNG: nothing a series draws is outside.
+    pub area: hil_plot::PlotArea,
+}
+
+/// Draws every chart of `runs` into `out` (PNG and SVG); a chart that cannot be drawn is
+/// reported on stderr and left out.
+fn draw(runs: &[Run], args: &ReportArgs, out: &Path) -> Vec<Drawn> {
+    let mut drawn = Vec::new();
+    for (stem, chart) in charts(runs, args) {
+        let png = out.join(format!("{stem}.png"));
+        let both = chart.write_png(&png).and_then(|area| {
+            chart
+                .write_svg(&out.join(format!("{stem}.svg")))
+                .map(|_| area)
+        });
+        match both {
+            Ok(area) => drawn.push(Drawn {
+                title: chart.title.clone(),
+                stem,
+                png,
+                area,
+            }),
+            Err(e) => eprintln!("hil report: {stem}: {e}"),
+        }
+    }
+    drawn
+}
+
+/// The charts of the runs in `args.runs`, written into `out`: for tests that look at
+/// the pixels.
+pub fn render(args: &ReportArgs, out: &Path) -> Result<Vec<Drawn>> {
+    check_window(args)?;
+    let mut runs = args
+        .runs
+        .iter()
+        .map(|d| load(d))
+        .collect::<Result<Vec<_>>>()?;
+    label_runs(&mut runs);
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    Ok(draw(&runs, args, out))
+}
+
+/// `hil report`.
 pub fn report(args: ReportArgs) -> Result<i32> {
     check_window(&args)?;
     let mut runs = args
@@ -134,14 +186,11 @@ pub fn report(args: ReportArgs) -> Result<i32> {
         }
     });
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let charts = charts(&runs, &args);
-    let mut written = Vec::new();
-    for (stem, chart) in &charts {
-        match chart.write(&out.join(stem)) {
-            Ok(_) => written.push((stem.clone(), chart.title.clone())),
-            Err(e) => eprintln!("hil report: {stem}: {e}"),
-        }
-    }
+    let drawn = draw(&runs, &args, &out);
+    let written: Vec<(String, String)> = drawn
+        .iter()
+        .map(|d| (d.stem.clone(), d.title.clone()))
+        .collect();
     if written.is_empty() {
         bail!("no chart could be drawn from {} run(s)", runs.len());
     }
@@ -173,44 +222,151 @@ fn time_series(run: &Run, args: &ReportArgs, f: impl Fn(&Record) -> f64) -> (Vec
     decimate_min_max(&t, &v, args.columns)
 }
 
+/// The last few periods of the run's reference (3 of its fundamental; a tenth of the
+/// run without one), where r and y are both seen, not a solid band.
+fn zoom_span(run: &Run) -> f64 {
+    let f = hil_daemon::experiment::Experiment::parse(&run.summary.experiment_text, "summary")
+        .ok()
+        .and_then(|e| e.prepare().ok())
+        .map_or(0.0, |p| p.reference.frequency());
+    let length = run.records.last().map_or(0.0, |r| r.t);
+    if f > 0.0 {
+        (3.0 / f).min(length)
+    } else {
+        0.1 * length
+    }
+}
+
+/// The evaluation window shaded, missed samples and overruns marked: what a reader of
+/// any time plot must know about the stretch they look at.
+fn annotate(c: Chart, run: &Run, args: &ReportArgs) -> Chart {
+    let ws = run.summary.tracking.window_start_s;
+    let end = run.records.last().map_or(ws, |r| r.t);
+    let at = |bit: u32| -> Vec<f64> {
+        run.records
+            .iter()
+            .filter(|r| r.flags & bit != 0 && in_window(args, r.t))
+            .map(|r| r.t)
+            .collect()
+    };
+    c.shade(ws, end, "evaluation window")
+        .mark("missed samples", at(shm_schema::TELEMETRY_MISSED_SAMPLE))
+        .mark("overruns", at(shm_schema::TELEMETRY_OVERRUN))
+        .mark("parameter changes", at(shm_schema::TELEMETRY_RETUNED))
+}
+
+/// A whole-run time chart: min and max of each column, filled.
+fn envelope_of(run: &Run, args: &ReportArgs, label: &str, f: fn(&Record) -> f64) -> Series {
+    let (t, v): (Vec<f64>, Vec<f64>) = run
+        .records
+        .iter()
+        .filter(|r| in_window(args, r.t))
+        .map(|r| (r.t, f(r)))
+        .unzip();
+    let (x, lo, hi) = hil_plot::envelope(&t, &v, args.columns);
+    Series::envelope(label, x, lo, hi)
+}
+
+fn unit(run: &Run, role: &str, fallback: &str) -> String {
+    let u = run.summary.unit_of(role);
+    let u = u.trim();
+    if u.is_empty() {
+        fallback.to_owned()
+    } else {
+        u.to_owned()
+    }
+}
+
 fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
     let recorded: Vec<&Run> = runs.iter().filter(|r| !r.records.is_empty()).collect();
     let mut out = Vec::new();
     if !recorded.is_empty() {
         let time = || Axis::linear("time (s)");
-        let mut c = Chart::new(
-            "Reference and output",
+        let first = recorded[0];
+        let (pu, du) = (unit(first, "position", "µm"), unit(first, "drive", "V"));
+        let one = recorded.len() == 1;
+        let whole = |c: Chart| if one { annotate(c, first, args) } else { c };
+        let c = Chart::new(
+            "Reference and output, whole run (min and max per column)",
             time(),
-            Axis::linear("position (µm)"),
+            Axis::linear(&format!("position ({pu})")),
+        )
+        .with(envelope_of(first, args, "reference r", |r| r.r));
+        let c = recorded.iter().fold(c, |c, run| {
+            c.with(envelope_of(run, args, &format!("y: {}", run.label), |r| {
+                r.y
+            }))
+        });
+        out.push(("tracking".to_owned(), whole(c)));
+        // The last periods, every sample: r over y so both show.
+        let span = zoom_span(first);
+        let to = args
+            .to
+            .unwrap_or_else(|| first.records.last().map_or(0.0, |r| r.t));
+        let zoom = ReportArgs {
+            runs: Vec::new(),
+            out: None,
+            from: Some(args.from.map_or(to - span, |a| a.max(to - span))),
+            to: Some(to),
+            columns: args.columns,
+        };
+        let mut c = Chart::new(
+            &format!("Reference and output, the last {}", seconds(span)),
+            time(),
+            Axis::linear(&format!("position ({pu})")),
         );
-        let (t, r) = time_series(recorded[0], args, |r| r.r);
+        let (t, r) = time_series(first, &zoom, |r| r.r);
         c = c.with(Series::line("reference r", t, r));
         for run in &recorded {
-            let (t, y) = time_series(run, args, |r| r.y);
+            let (t, y) = time_series(run, &zoom, |r| r.y);
             c = c.with(Series::line(&format!("y: {}", run.label), t, y));
         }
-        out.push(("tracking".to_owned(), c));
+        out.push((
+            "tracking-zoom".to_owned(),
+            if one { annotate(c, first, &zoom) } else { c },
+        ));
         for (stem, title, axis, f) in [
             (
                 "error",
                 "Tracking error e = r − y",
-                "error (µm)",
+                format!("error ({pu})"),
                 (|r: &Record| r.e) as fn(&Record) -> f64,
             ),
-            ("control", "Control input", "u (V)", |r: &Record| r.u),
+            (
+                "control",
+                "Control input",
+                format!("u ({du})"),
+                |r: &Record| r.u,
+            ),
         ] {
-            let mut c = Chart::new(title, time(), Axis::linear(axis));
+            let mut c = Chart::new(
+                &format!("{title}, whole run (min and max per column)"),
+                time(),
+                Axis::linear(&axis),
+            );
             for run in &recorded {
-                let (t, v) = time_series(run, args, f);
-                c = c.with(Series::line(&run.label, t, v));
+                c = c.with(envelope_of(run, args, &run.label, f));
             }
-            out.push((stem.to_owned(), c));
+            out.push((stem.to_owned(), whole(c)));
         }
+        let mut c = Chart::new(
+            &format!("Tracking error e = r − y, the last {}", seconds(span)),
+            time(),
+            Axis::linear(&format!("error ({pu})")),
+        );
+        for run in &recorded {
+            let (t, e) = time_series(run, &zoom, |r| r.e);
+            c = c.with(Series::line(&run.label, t, e));
+        }
+        out.push((
+            "error-zoom".to_owned(),
+            if one { annotate(c, first, &zoom) } else { c },
+        ));
         // The loop over the evaluation window: the steady state, not the transient.
         let mut c = Chart::new(
             "Hysteresis loop over the evaluation window",
-            Axis::linear("u (V)"),
-            Axis::linear("y (µm)"),
+            Axis::linear(&format!("u ({du})")),
+            Axis::linear(&format!("y ({pu})")),
         );
         for run in &recorded {
             let ws = run.summary.tracking.window_start_s;
@@ -269,6 +425,18 @@ fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
         out.push((stem.to_owned(), c));
     }
     out
+}
+
+fn seconds(s: f64) -> String {
+    let short = |v: f64| {
+        let t = format!("{v:.3}");
+        t.trim_end_matches('0').trim_end_matches('.').to_owned()
+    };
+    if s >= 1.0 {
+        format!("{} s", short(s))
+    } else {
+        format!("{} ms", short(s * 1e3))
+    }
 }
 
 /// Every n-th point, for the loop plot: y against u is not a function of time, so min/max

@@ -460,7 +460,7 @@ pub struct ChannelEntry {
 
 impl RunSummary {
     /// ` µm`-style suffix: the unit of the declared channel with `role`, or nothing.
-    fn unit_of(&self, role: &str) -> String {
+    pub fn unit_of(&self, role: &str) -> String {
         self.io_channels
             .iter()
             .find(|c| c.role == role && !c.unit.is_empty())

@@ -48,9 +48,54 @@ pub fn decimate_min_max(x: &[f64], y: &[f64], buckets: usize) -> (Vec<f64>, Vec<
     (xs, ys)
 }
 
+/// The min and max of `y` in each of `columns` equal spans of `x` (sorted): the centre
+/// of each span, its lowest and its highest finite value. A span with no finite sample
+/// (an overrun gap, a stretch of missed samples) is NaN in both, a gap in the envelope.
+pub fn envelope(x: &[f64], y: &[f64], columns: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let n = x.len().min(y.len());
+    let (Some(&first), Some(&last)) = (x[..n].first(), x[..n].last()) else {
+        return Default::default();
+    };
+    let columns = columns.max(1);
+    let width = (last - first) / columns as f64;
+    if width.is_nan() || width <= 0.0 {
+        return (x[..n].to_vec(), y[..n].to_vec(), y[..n].to_vec());
+    }
+    let mut lo = vec![f64::NAN; columns];
+    let mut hi = vec![f64::NAN; columns];
+    for i in 0..n {
+        if !y[i].is_finite() {
+            continue;
+        }
+        let c = (((x[i] - first) / width) as usize).min(columns - 1);
+        // f64::min/max ignore the NaN a column starts with.
+        lo[c] = lo[c].min(y[i]);
+        hi[c] = hi[c].max(y[i]);
+    }
+    let xs = (0..columns)
+        .map(|c| first + (c as f64 + 0.5) * width)
+        .collect();
+    (xs, lo, hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_envelope_spans_each_column_and_leaves_empty_columns_as_gaps() {
+        let mut x: Vec<f64> = (0..1000).map(|i| i as f64 * 1e-3).collect();
+        let y: Vec<f64> = x.iter().map(|t| (t * 400.0).sin()).collect();
+        // An overrun: no samples between 0.5 and 0.6 s.
+        x.iter_mut().filter(|t| **t >= 0.5).for_each(|t| *t += 0.1);
+        let (xs, lo, hi) = envelope(&x, &y, 11);
+        assert_eq!((xs.len(), lo.len(), hi.len()), (11, 11, 11));
+        let gaps = lo.iter().filter(|v| v.is_nan()).count();
+        assert_eq!(gaps, 1, "{lo:?}");
+        for (l, h) in lo.iter().zip(&hi).filter(|(l, _)| l.is_finite()) {
+            assert!(*l < -0.99 && *h > 0.99, "{l} {h}");
+        }
+    }
 
     #[test]
     fn keeps_a_single_spike_and_the_envelope() {

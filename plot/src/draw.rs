@@ -1,6 +1,6 @@
 //! The drawing itself, shared by the PNG and the SVG backend.
 
-use crate::{Axis, Chart, PlotError, Scale, Series, Style};
+use crate::{Axis, Chart, PlotArea, PlotError, Scale, Series, Style};
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 use std::path::Path;
@@ -31,14 +31,14 @@ fn register_font() {
     });
 }
 
-pub(crate) fn png(chart: &Chart, path: &Path) -> Result<(), PlotError> {
+pub(crate) fn png(chart: &Chart, path: &Path) -> Result<PlotArea, PlotError> {
     register_font();
     let plan = Plan::new(chart)?;
     let root = BitMapBackend::new(path, (chart.width, chart.height)).into_drawing_area();
     plan.draw(root, path)
 }
 
-pub(crate) fn svg(chart: &Chart, path: &Path) -> Result<(), PlotError> {
+pub(crate) fn svg(chart: &Chart, path: &Path) -> Result<PlotArea, PlotError> {
     register_font();
     let plan = Plan::new(chart)?;
     let root = SVGBackend::new(path, (chart.width, chart.height)).into_drawing_area();
@@ -50,9 +50,19 @@ struct Plan<'a> {
     chart: &'a Chart,
     x: (f64, f64),
     y: (f64, f64),
-    /// Per series: runs of consecutive drawable points.
+    /// Per series: runs of consecutive drawable points, clipped to the axes.
     runs: Vec<Vec<Vec<(f64, f64)>>>,
+    /// Per series: runs of an envelope's columns `(x, lower, upper)`, within the axes.
+    bands: Vec<Vec<Vec<(f64, f64, f64)>>>,
 }
+
+/// Span colour behind the series, and the marks' colours (missed, overrun, then more).
+const SPAN: RGBColor = RGBColor(255, 236, 179);
+const MARKS: [RGBColor; 3] = [
+    RGBColor(204, 0, 0),
+    RGBColor(148, 0, 211),
+    RGBColor(110, 110, 110),
+];
 
 fn drawable(v: f64, scale: Scale) -> bool {
     v.is_finite() && (scale == Scale::Linear || v > 0.0)
@@ -70,19 +80,52 @@ impl<'a> Plan<'a> {
                     y: s.y.len(),
                 });
             }
+            if s.style == Style::Envelope && s.upper.len() != s.x.len() {
+                return Err(PlotError::Mismatch {
+                    chart: chart.title.clone(),
+                    series: format!("{} (upper edge)", s.label),
+                    x: s.x.len(),
+                    y: s.upper.len(),
+                });
+            }
             runs.push(split_runs(s, chart.x.scale, chart.y.scale));
         }
         let points = || runs.iter().flatten().flatten();
         let x = fit(&chart.title, "x", &chart.x, points().map(|p| p.0))?;
         let y = fit(&chart.title, "y", &chart.y, points().map(|p| p.1))?;
-        Ok(Plan { chart, x, y, runs })
+        let bands = chart
+            .series
+            .iter()
+            .map(|s| band_runs(s, x, y, chart.y.scale))
+            .collect();
+        let runs = runs
+            .into_iter()
+            .zip(&chart.series)
+            .map(|(r, s)| match s.style {
+                Style::Envelope => Vec::new(),
+                Style::Points => r
+                    .into_iter()
+                    .map(|run| run.into_iter().filter(|p| inside(*p, x, y)).collect())
+                    .collect(),
+                Style::Line | Style::Steps => {
+                    r.iter().flat_map(|run| clip_run(run, x, y)).collect()
+                }
+            })
+            .collect();
+        Ok(Plan {
+            chart,
+            x,
+            y,
+            runs,
+            bands,
+        })
     }
 
     fn draw<DB: DrawingBackend>(
         &self,
         root: DrawingArea<DB, plotters::coord::Shift>,
         path: &Path,
-    ) -> Result<(), PlotError> {
+    ) -> Result<PlotArea, PlotError> {
         let (x, y) = (self.x.0..self.x.1, self.y.0..self.y.1);
         let result = match (self.chart.x.scale, self.chart.y.scale) {
             (Scale::Linear, Scale::Linear) => self.draw_on(&root, x, y),
@@ -90,7 +133,7 @@ impl<'a> Plan<'a> {
             (Scale::Log10, Scale::Linear) => self.draw_on(&root, x.log_scale(), y),
             (Scale::Log10, Scale::Log10) => self.draw_on(&root, x.log_scale(), y.log_scale()),
         }
-        .and_then(|()| root.present().map_err(|e| e.to_string()));
+        .and_then(|area| root.present().map_err(|e| e.to_string()).map(|()| area));
         result.map_err(|reason| PlotError::Write {
             path: path.to_owned(),
             reason,
@@ -102,7 +145,7 @@ impl<'a> Plan<'a> {
         root: &DrawingArea<DB, plotters::coord::Shift>,
         x: X,
         y: Y,
-    ) -> Result<(), String>
+    ) -> Result<PlotArea, String>
     where
         DB: DrawingBackend,
         X: AsRangedCoord<Value = f64>,
@@ -134,6 +177,57 @@ impl<'a> Plan<'a> {
             .draw()
             .map_err(|e| err(&e))?;
         let mut legend = false;
+        let (x0, x1) = self.x;
+        let (y0, y1) = self.y;
+        for (a, b, label) in &self.chart.spans {
+            let (a, b) = (a.max(x0), b.min(x1));
+            if a >= b {
+                continue;
+            }
+            let anno = chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(a, y0), (b, y1)],
+                    SPAN.mix(0.55).filled(),
+                )))
+                .map_err(|e| err(&e))?;
+            if !label.is_empty() {
+                legend = true;
+                anno.label(label.as_str())
+                    .legend(|(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], SPAN.filled()));
+            }
+        }
+        for (i, (series, bands)) in self.chart.series.iter().zip(&self.bands).enumerate() {
+            let color = PALETTE[i % PALETTE.len()];
+            for (r, band) in bands.iter().enumerate() {
+                // Upper edge forward, lower edge back: one closed outline per run.
+                let outline: Vec<(f64, f64)> = band
+                    .iter()
+                    .map(|&(x, _, hi)| (x, hi))
+                    .chain(band.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                    .collect();
+                // Its edges stroked, so a band only a sample wide still shows.
+                for edge in [
+                    band.iter().map(|&(x, _, hi)| (x, hi)).collect::<Vec<_>>(),
+                    band.iter().map(|&(x, lo, _)| (x, lo)).collect(),
+                ] {
+                    chart
+                        .draw_series(LineSeries::new(edge, color.mix(0.8).stroke_width(1)))
+                        .map_err(|e| err(&e))?;
+                }
+                let anno = chart
+                    .draw_series(std::iter::once(Polygon::new(
+                        outline,
+                        color.mix(0.35).filled(),
+                    )))
+                    .map_err(|e| err(&e))?;
+                if r == 0 && !series.label.is_empty() {
+                    legend = true;
+                    anno.label(series.label.as_str()).legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 6), (x + 24, y + 6)], color.mix(0.35).filled())
+                    });
+                }
+            }
+        }
         for (i, (series, runs)) in self.chart.series.iter().zip(&self.runs).enumerate() {
             let color = PALETTE[i % PALETTE.len()];
             let style = color.stroke_width(2);
@@ -143,7 +237,7 @@ impl<'a> Plan<'a> {
                     Style::Points => chart
                         .draw_series(run.iter().map(|&p| Circle::new(p, 2, color.filled())))
                         .map_err(|e| err(&e))?,
-                    Style::Line | Style::Steps => chart
+                    Style::Line | Style::Steps | Style::Envelope => chart
                         .draw_series(LineSeries::new(run.iter().copied(), style))
                         .map_err(|e| err(&e))?,
                 };
@@ -155,6 +249,35 @@ impl<'a> Plan<'a> {
                 }
             }
         }
+        // Ticks up from the bottom axis, a twentieth of the plot high: where the loop
+        // missed a sample or a deadline, readable however long the run.
+        let tick = match self.chart.y.scale {
+            Scale::Linear => (y1 - y0) / 20.0,
+            Scale::Log10 => y0 * (10f64.powf((y1 / y0).log10() / 20.0) - 1.0),
+        };
+        for (i, (label, xs)) in self.chart.marks.iter().enumerate() {
+            let color = MARKS[i % MARKS.len()];
+            let ticks = xs
+                .iter()
+                .filter(|x| (x0..=x1).contains(*x))
+                .map(|&x| PathElement::new(vec![(x, y0), (x, y0 + tick)], color.stroke_width(2)));
+            let anno = chart.draw_series(ticks).map_err(|e| err(&e))?;
+            legend = true;
+            anno.label(format!("{label} ({})", xs.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(
+                        vec![(x + 12, y - 7), (x + 12, y + 7)],
+                        color.stroke_width(3),
+                    )
+                });
+        }
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let area = PlotArea {
+            x0: px.start,
+            x1: px.end,
+            y0: py.start,
+            y1: py.end,
+        };
         if legend {
             chart
                 .configure_series_labels()
@@ -165,14 +288,107 @@ impl<'a> Plan<'a> {
                 .draw()
                 .map_err(|e| err(&e))?;
         }
-        Ok(())
+        Ok(area)
     }
+}
+
+fn inside(p: (f64, f64), x: (f64, f64), y: (f64, f64)) -> bool {
+    (x.0..=x.1).contains(&p.0) && (y.0..=y.1).contains(&p.1)
+}
+
+/// The parts of a polyline inside the axes' box, each cut where it crosses an edge
+/// (Liang–Barsky per segment), so a stroke never leaves the plot, whatever the range.
+fn clip_run(run: &[(f64, f64)], x: (f64, f64), y: (f64, f64)) -> Vec<Vec<(f64, f64)>> {
+    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut cur: Vec<(f64, f64)> = Vec::new();
+    if run.len() == 1 && inside(run[0], x, y) {
+        return vec![run.to_vec()];
+    }
+    for w in run.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        let mut visible = true;
+        for (p, q) in [
+            (-dx, a.0 - x.0),
+            (dx, x.1 - a.0),
+            (-dy, a.1 - y.0),
+            (dy, y.1 - a.1),
+        ] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    visible = false;
+                    break;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+        if !visible || t0 > t1 {
+            if !cur.is_empty() {
+                out.push(std::mem::take(&mut cur));
+            }
+            continue;
+        }
+        let start = (a.0 + t0 * dx, a.1 + t0 * dy);
+        let end = (a.0 + t1 * dx, a.1 + t1 * dy);
+        if cur.last() != Some(&start) {
+            if !cur.is_empty() {
+                out.push(std::mem::take(&mut cur));
+            }
+            cur.push(start);
+        }
+        cur.push(end);
+        if t1 < 1.0 {
+            out.push(std::mem::take(&mut cur));
+        }
+    }
+    if !cur.is_empty() {
+        out.push(cur);
+    }
+    out
+}
+
+/// An envelope's runs of columns with both edges drawable, the edges held to the y axis.
+fn band_runs(s: &Series, x: (f64, f64), y: (f64, f64), ys: Scale) -> Vec<Vec<(f64, f64, f64)>> {
+    if s.style != Style::Envelope {
+        return Vec::new();
+    }
+    let mut runs = Vec::new();
+    let mut run = Vec::new();
+    for i in 0..s.x.len() {
+        let (px, lo, hi) = (s.x[i], s.y[i], s.upper[i]);
+        let ok =
+            px.is_finite() && (x.0..=x.1).contains(&px) && drawable(lo, ys) && drawable(hi, ys);
+        if ok {
+            run.push((px, lo.clamp(y.0, y.1), hi.clamp(y.0, y.1)));
+        } else if !run.is_empty() {
+            runs.push(std::mem::take(&mut run));
+        }
+    }
+    if !run.is_empty() {
+        runs.push(run);
+    }
+    runs
 }
 
 /// Runs of consecutive drawable points; a staircase is expanded before splitting so each
 /// step keeps its horizontal tread.
 fn split_runs(s: &Series, xs: Scale, ys: Scale) -> Vec<Vec<(f64, f64)>> {
     let mut pts: Vec<(f64, f64)> = Vec::with_capacity(s.x.len() * 2);
+    if s.style == Style::Envelope {
+        // Only to fit the axes around both edges; the band is drawn from its columns.
+        let edges = s.x.iter().zip(&s.y).chain(s.x.iter().zip(&s.upper));
+        return vec![edges
+            .map(|(&x, &y)| (x, y))
+            .filter(|p| drawable(p.0, xs) && drawable(p.1, ys))
+            .collect()];
+    }
     for i in 0..s.x.len() {
         pts.push((s.x[i], s.y[i]));
         if s.style == Style::Steps && i + 1 < s.x.len() {

@@ -8,7 +8,7 @@
 mod decimate;
 mod draw;
 
-pub use decimate::decimate_min_max;
+pub use decimate::{decimate_min_max, envelope};
 
 use std::path::{Path, PathBuf};
 
@@ -30,6 +30,9 @@ pub enum Style {
     Steps,
     /// A small marker per point.
     Points,
+    /// The band between `y` (lower) and [`Series::upper`], filled: a whole run's min and
+    /// max per column, where a line through both would be a solid block.
+    Envelope,
 }
 
 /// One axis: its label (with the unit, e.g. `"wake-up latency (µs)"`), scale and range.
@@ -80,6 +83,8 @@ pub struct Series {
     pub y: Vec<f64>,
     /// How the points are joined.
     pub style: Style,
+    /// Upper edge of an [`Style::Envelope`] (empty otherwise).
+    pub upper: Vec<f64>,
 }
 
 impl Series {
@@ -89,6 +94,15 @@ impl Series {
             x,
             y,
             style,
+            upper: Vec::new(),
+        }
+    }
+
+    /// The filled band from `lower` to `upper` over `x` (NaN in either: a gap).
+    pub fn envelope(label: &str, x: Vec<f64>, lower: Vec<f64>, upper: Vec<f64>) -> Series {
+        Series {
+            upper,
+            ..Self::new(label, x, lower, Style::Envelope)
         }
     }
 
@@ -163,6 +177,24 @@ pub struct Chart {
     pub width: u32,
     /// Image height in pixels.
     pub height: u32,
+    /// Shaded spans of x behind the series (the evaluation window), with their legend.
+    pub spans: Vec<(f64, f64, String)>,
+    /// Ticks along the bottom of the plot at these x (missed samples, overruns), by kind.
+    pub marks: Vec<(String, Vec<f64>)>,
+}
+
+/// Where the plot itself sits in the picture, pixels: nothing a series draws falls
+/// outside it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlotArea {
+    /// Left edge, inclusive.
+    pub x0: i32,
+    /// Right edge, exclusive.
+    pub x1: i32,
+    /// Top edge, inclusive.
+    pub y0: i32,
+    /// Bottom edge, exclusive.
+    pub y1: i32,
 }
 
 impl Chart {
@@ -175,7 +207,24 @@ impl Chart {
             series: Vec::new(),
             width: 1000,
             height: 600,
+            spans: Vec::new(),
+            marks: Vec::new(),
         }
+    }
+
+    /// Shades `x0..x1` behind the series, named `label` in the legend.
+    pub fn shade(mut self, x0: f64, x1: f64, label: &str) -> Chart {
+        self.spans.push((x0, x1, label.to_owned()));
+        self
+    }
+
+    /// Ticks at each of `xs` along the bottom of the plot, named `label` in the legend
+    /// (nothing is drawn for an empty list).
+    pub fn mark(mut self, label: &str, xs: Vec<f64>) -> Chart {
+        if !xs.is_empty() {
+            self.marks.push((label.to_owned(), xs));
+        }
+        self
     }
 
     /// The chart with one more series.
@@ -200,13 +249,13 @@ impl Chart {
         Ok([png, svg])
     }
 
-    /// Writes a PNG at `path`.
-    pub fn write_png(&self, path: &Path) -> Result<(), PlotError> {
+    /// Writes a PNG at `path`; returns where the plot sits in it.
+    pub fn write_png(&self, path: &Path) -> Result<PlotArea, PlotError> {
         draw::png(self, path)
     }
 
     /// Writes an SVG at `path`.
-    pub fn write_svg(&self, path: &Path) -> Result<(), PlotError> {
+    pub fn write_svg(&self, path: &Path) -> Result<PlotArea, PlotError> {
         draw::svg(self, path)
     }
 }
