@@ -470,10 +470,15 @@ impl<B: Backend> IoHandler for Driver<B> {
         }
         let silent = now_ns.saturating_sub(self.last_frame_ns)
             > self.settings.watchdog_cycles as u64 * self.period_ns.max(1);
-        let dead = self
-            .daemon_dead
-            .as_ref()
-            .is_some_and(|f| f.load(Ordering::Relaxed));
+        // The watcher may report the death of a daemon that a new one has replaced:
+        // under load its listing can lag the new daemon's BEGIN. A daemon that is dead
+        // has also stopped sending, so the flag counts only after a silence of its own.
+        let quiet = now_ns.saturating_sub(self.last_frame_ns) > (2 * self.period_ns).max(1_000_000);
+        let dead = quiet
+            && self
+                .daemon_dead
+                .as_ref()
+                .is_some_and(|f| f.load(Ordering::Relaxed));
         if !(silent || dead) {
             self.check_card(now_ns);
             return None;

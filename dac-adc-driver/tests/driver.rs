@@ -166,7 +166,7 @@ fn silence_for_the_watchdog_time_drives_outputs_safe_and_latches_until_begin() {
 }
 
 #[test]
-fn a_dead_daemon_node_trips_the_watchdog_at_once() {
+fn a_dead_daemon_node_trips_the_watchdog_once_its_frames_stop() {
     let (mut d, _state) = fake_driver();
     let dead = Arc::new(AtomicBool::new(false));
     d.watch_daemon(dead.clone());
@@ -174,9 +174,29 @@ fn a_dead_daemon_node_trips_the_watchdog_at_once() {
     d.handle(&frame(DOWNLINK_ACTUATE, 0, &[2.0]), MS);
     assert!(d.idle(MS + 1).is_none());
     dead.store(true, Ordering::Relaxed);
-    let up = d.idle(MS + 2).unwrap();
+    // Two periods without a frame, far short of the 10-period watchdog.
+    let up = d.idle(MS + 3 * MS).unwrap();
     assert_ne!(up.status & STATUS_WATCHDOG_TRIPPED, 0);
     assert!(d.outputs_safe());
+}
+
+#[test]
+fn a_death_reported_late_does_not_trip_the_daemon_that_replaced_it() {
+    // The watcher's listing can lag: the old daemon's death is reported after the new
+    // one began. Its frames keep coming, so the loop goes on.
+    let (mut d, _state) = fake_driver();
+    let dead = Arc::new(AtomicBool::new(true));
+    d.watch_daemon(dead.clone());
+    d.handle(&frame(DOWNLINK_BEGIN, 0, &[0.0]), 0);
+    for k in 0..20u64 {
+        let t = (k + 1) * MS;
+        let up = d.handle(&frame(DOWNLINK_SAMPLE, k, &[]), t).unwrap();
+        assert_eq!(up.kind, UPLINK_SAMPLE, "cycle {k}");
+        d.handle(&frame(DOWNLINK_ACTUATE, k, &[2.0]), t + 100_000);
+        assert!(d.idle(t + 500_000).is_none(), "cycle {k}");
+    }
+    assert!(!d.outputs_safe());
+    assert_eq!(d.stats().watchdog_trips, 0);
 }
 
 #[test]

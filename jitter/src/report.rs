@@ -256,8 +256,9 @@ fn load_json(
 pub type Getter = fn(&Percentiles) -> f64;
 
 /// The rows of every percentile table: name and accessor.
-pub const ROWS: [(&str, Getter); 6] = [
+pub const ROWS: [(&str, Getter); 7] = [
     ("min", |p| p.min as f64),
+    ("avg", |p| p.mean),
     ("p50", |p| p.p50 as f64),
     ("p99", |p| p.p99 as f64),
     ("p99.9", |p| p.p999 as f64),
@@ -265,8 +266,18 @@ pub const ROWS: [(&str, Getter); 6] = [
     ("max", |p| p.max as f64),
 ];
 
+/// Three significant digits, the precision HdrHistogram keeps (so 7710, 18.0, 0.0800):
+/// whole µs as cyclictest prints would show a spinning wait's 0.08 µs as 0.
+pub fn sig3(us: f64) -> String {
+    if us == 0.0 || !us.is_finite() {
+        return format!("{us}");
+    }
+    let digits = (2 - us.abs().log10().floor() as i32).clamp(0, 6) as usize;
+    format!("{us:.digits$}")
+}
+
 /// Percentiles side by side, µs, one column per distribution, with a ratio column
-/// (this ÷ first) after every column but the first.
+/// (this ÷ the first, headed "vs <first>") after every column but the first.
 pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
     let width = cols
         .iter()
@@ -274,11 +285,13 @@ pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
         .max()
         .unwrap_or(0)
         .clamp(10, 40);
+    let vs = format!("vs {}", cols.first().map_or("", |c| c.0.as_str()));
+    let rw = vs.chars().count().max(7);
     let mut s = format!("{:<8}", "(µs)");
     for (i, (label, _)) in cols.iter().enumerate() {
         s.push_str(&format!(" {label:>width$}"));
         if i > 0 {
-            s.push_str(&format!(" {:>7}", "×first"));
+            s.push_str(&format!(" {vs:>rw$}"));
         }
     }
     s.push('\n');
@@ -287,9 +300,9 @@ pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
         let first = cols.first().map(|(_, p)| get(p));
         for (i, (_, p)) in cols.iter().enumerate() {
             let v = get(p);
-            s.push_str(&format!(" {:>width$.2}", v / 1000.0));
+            s.push_str(&format!(" {:>width$}", sig3(v / 1000.0)));
             if i > 0 {
-                s.push_str(&format!(" {:>7}", ratio(v, first.unwrap_or(0.0))));
+                s.push_str(&format!(" {:>rw$}", ratio(v, first.unwrap_or(0.0))));
             }
         }
         s.push('\n');
@@ -298,7 +311,7 @@ pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
     for (i, (_, p)) in cols.iter().enumerate() {
         s.push_str(&format!(" {:>width$}", p.count));
         if i > 0 {
-            s.push_str(&format!(" {:>7}", ""));
+            s.push_str(&format!(" {:>rw$}", ""));
         }
     }
     s.push('\n');
@@ -307,7 +320,7 @@ pub fn side_by_side(cols: &[(String, Percentiles)]) -> String {
         for (i, (_, p)) in cols.iter().enumerate() {
             s.push_str(&format!(" {:>width$}", p.saturated));
             if i > 0 {
-                s.push_str(&format!(" {:>7}", ""));
+                s.push_str(&format!(" {:>rw$}", ""));
             }
         }
         s.push_str("\n(over: samples beyond the histogram's range, counted at its max)\n");
@@ -429,11 +442,17 @@ mod tests {
             max: 40_000,
             ..a
         };
-        let t = side_by_side(&[("timer".into(), a), ("cyclictest".into(), b)]);
+        let t = side_by_side(&[("cyclictest".into(), a), ("timer".into(), b)]);
+        assert!(t.lines().next().unwrap().ends_with("vs cyclictest"), "{t}");
         let p50 = t.lines().find(|l| l.starts_with("p50")).unwrap();
         assert!(
-            p50.contains("10.00") && p50.contains("15.00") && p50.ends_with("1.50"),
+            p50.contains("10.0") && p50.contains("15.0") && p50.ends_with("1.50"),
             "{t}"
+        );
+        assert!(t.lines().any(|l| l.starts_with("avg")), "{t}");
+        assert_eq!(
+            (sig3(7709.0), sig3(18.02), sig3(0.0812)),
+            ("7709".into(), "18.0".into(), "0.0812".into())
         );
         let p99 = t.lines().find(|l| l.starts_with("p99 ")).unwrap();
         assert!(p99.ends_with("0.50"), "{t}");

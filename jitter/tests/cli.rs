@@ -56,7 +56,7 @@ fn timer_files_read_back_by_report() {
     let table = ok(&out);
     let samples = table.lines().find(|l| l.starts_with("samples")).unwrap();
     assert_eq!(samples.matches("400").count(), 3, "{table}");
-    assert!(table.lines().next().unwrap().contains("×first"), "{table}");
+    assert!(table.lines().next().unwrap().contains("vs hgrm"), "{table}");
 }
 
 #[test]

@@ -284,7 +284,7 @@ mod tests {
         let want = h.percentiles();
         let got = parsed.percentiles();
         assert_eq!(got.count, want.count);
-        assert_eq!(got.max, want.max);
+        assert_eq!(got.max, h.inner().highest_equivalent(want.max));
         assert_eq!(got.min, h.inner().highest_equivalent(want.min));
         // 0.5 and 0.9 are tick levels: exact. Others: conservative, never below the truth.
         assert_eq!(got.p50, want.p50);

@@ -49,6 +49,10 @@ pub enum HistError {
 pub struct LatencyHistogram {
     hist: Histogram<u64>,
     saturated: u64,
+    /// The exact extremes recorded: the histogram only knows their buckets, whose top can
+    /// lie above the largest value (a max of 7712.77 µs for 7709 recorded).
+    lo: u64,
+    hi: u64,
 }
 
 impl Default for LatencyHistogram {
@@ -68,7 +72,12 @@ impl LatencyHistogram {
         let mut hist = Histogram::new_with_bounds(1, max_ns.max(2), sigfig)?;
         // Resizing would allocate inside the cycle.
         hist.auto(false);
-        Ok(Self { hist, saturated: 0 })
+        Ok(Self {
+            hist,
+            saturated: 0,
+            lo: u64::MAX,
+            hi: 0,
+        })
     }
 
     /// Records one latency. Allocation-free; clamps and counts values above the range.
@@ -87,6 +96,10 @@ impl LatencyHistogram {
         } else {
             value_ns
         };
+        if count > 0 {
+            self.lo = self.lo.min(v);
+            self.hi = self.hi.max(v);
+        }
         // Cannot fail: 0 <= v <= high and the range is fixed.
         let _ = self.hist.record_n(v, count);
     }
@@ -115,12 +128,16 @@ impl LatencyHistogram {
     pub fn reset(&mut self) {
         self.hist.reset();
         self.saturated = 0;
+        self.lo = u64::MAX;
+        self.hi = 0;
     }
 
     /// Adds another histogram's samples; fails if its range exceeds ours.
     pub fn merge(&mut self, other: &LatencyHistogram) -> Result<(), hdrhistogram::AdditionError> {
         self.hist.add(&other.hist)?;
         self.saturated += other.saturated;
+        self.lo = self.lo.min(other.lo);
+        self.hi = self.hi.max(other.hi);
         Ok(())
     }
 
@@ -138,16 +155,20 @@ impl LatencyHistogram {
                 ..Percentiles::default()
             };
         }
+        // HdrHistogram answers a quantile with the top of its bucket, which may lie
+        // beyond the largest value recorded: a p99.99 above max reads as an error.
+        let (lo, hi) = (self.lo.min(self.hi), self.hi);
+        let q = |p: f64| h.value_at_quantile(p).clamp(lo, hi);
         Percentiles {
             count: h.len(),
-            min: h.min(),
+            min: lo,
             mean: h.mean(),
-            p50: h.value_at_quantile(0.50),
-            p90: h.value_at_quantile(0.90),
-            p99: h.value_at_quantile(0.99),
-            p999: h.value_at_quantile(0.999),
-            p9999: h.value_at_quantile(0.9999),
-            max: h.max(),
+            p50: q(0.50),
+            p90: q(0.90),
+            p99: q(0.99),
+            p999: q(0.999),
+            p9999: q(0.9999),
+            max: hi,
             saturated: self.saturated,
         }
     }
@@ -239,6 +260,19 @@ impl std::fmt::Display for Percentiles {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_percentile_lies_beyond_the_largest_or_smallest_value() {
+        let mut h = LatencyHistogram::new();
+        for v in [7_709_000u64, 18_020, 18_020, 18_020] {
+            h.record(v);
+        }
+        let p = h.percentiles();
+        for q in [p.p50, p.p90, p.p99, p.p999, p.p9999] {
+            assert!(q >= p.min && q <= p.max, "{p:?}");
+        }
+        assert_eq!(p.p9999, 7_709_000);
+    }
 
     #[test]
     fn percentiles_of_known_data() {
