@@ -39,7 +39,7 @@ pub mod finite_or_null {
         Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
     }
 }
-pub use manifest::{Manifest, StartTime, MANIFEST_FILE};
+pub use manifest::{HostFacts, Manifest, StartTime, MANIFEST_FILE};
 pub use npy::{read_npy, NpyWriter, NPY_HEADER_BYTES};
 pub use record::{Record, COLUMNS, RECORD_BYTES};
 pub use session::{

@@ -35,6 +35,87 @@ impl Software {
     }
 }
 
+/// The machine a run ran on, as far as it bears on timing: read at the end of the run
+/// from /proc and /sys (a fact that cannot be read is absent, not guessed).
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct HostFacts {
+    /// `hostname`.
+    pub hostname: Option<String>,
+    /// Kernel release (`uname -r`).
+    pub kernel: Option<String>,
+    /// Kernel build string (`uname -v`): names PREEMPT, PREEMPT_DYNAMIC or PREEMPT_RT.
+    pub kernel_build: Option<String>,
+    /// The preemption model in force, where the kernel tells (`full`, `voluntary`, ...).
+    pub preempt: Option<String>,
+    /// CPU model name.
+    pub cpu_model: Option<String>,
+    /// CPUs online (`0-1`).
+    pub cpus_online: Option<String>,
+    /// Scheduling-relevant kernel parameters: isolcpus, nohz_full, rcu_nocbs, irqaffinity.
+    pub cmdline_isolation: Vec<String>,
+    /// `kernel.sched_rt_runtime_us` (-1: RT throttling off).
+    pub sched_rt_runtime_us: Option<i64>,
+    /// `kernel.sched_rt_period_us`.
+    pub sched_rt_period_us: Option<i64>,
+    /// CPU frequency governor of CPU 0.
+    pub cpufreq_governor: Option<String>,
+}
+
+impl HostFacts {
+    /// This machine, now.
+    pub fn this_machine() -> Self {
+        let read = |p: &str| {
+            std::fs::read_to_string(p)
+                .ok()
+                .map(|s| s.trim().to_owned())
+                .filter(|s| !s.is_empty())
+        };
+        let number = |p: &str| read(p).and_then(|s| s.parse().ok());
+        let preempt = read("/sys/kernel/debug/sched/preempt").and_then(|s| {
+            // "none voluntary (full) lazy": the one in parentheses is in force.
+            let a = s.find('(')?;
+            let b = s[a..].find(')')? + a;
+            Some(s[a + 1..b].to_owned())
+        });
+        let cpu_model = read("/proc/cpuinfo").and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, v)| v.trim().to_owned())
+        });
+        let cmdline_isolation = read("/proc/cmdline")
+            .map(|s| {
+                s.split_whitespace()
+                    .filter(|w| {
+                        [
+                            "isolcpus=",
+                            "nohz_full=",
+                            "rcu_nocbs=",
+                            "irqaffinity=",
+                            "nohz=",
+                        ]
+                        .iter()
+                        .any(|k| w.starts_with(k))
+                    })
+                    .map(str::to_owned)
+                    .collect()
+            })
+            .unwrap_or_default();
+        Self {
+            hostname: read("/proc/sys/kernel/hostname"),
+            kernel: read("/proc/sys/kernel/osrelease"),
+            kernel_build: read("/proc/sys/kernel/version"),
+            preempt,
+            cpu_model,
+            cpus_online: read("/sys/devices/system/cpu/online"),
+            cmdline_isolation,
+            sched_rt_runtime_us: number("/proc/sys/kernel/sched_rt_runtime_us"),
+            sched_rt_period_us: number("/proc/sys/kernel/sched_rt_period_us"),
+            cpufreq_governor: read("/sys/devices/system/cpu/cpu0/cpufreq/scaling_governor"),
+        }
+    }
+}
+
 /// Layout of the binary file, for readers that do not parse .npy headers (MATLAB's
 /// `memmapfile`, C).
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -78,6 +159,9 @@ pub struct Manifest {
     pub recording: RecordingStats,
     /// The run's summary (as in `summary.json`).
     pub summary: serde_json::Value,
+    /// The machine it ran on.
+    #[serde(default)]
+    pub host: HostFacts,
 }
 
 /// A wall-clock instant for [`Manifest::start_time_utc`].
@@ -165,6 +249,7 @@ impl Manifest {
             },
             recording,
             summary,
+            host: HostFacts::this_machine(),
         }
     }
 
@@ -193,6 +278,19 @@ impl Manifest {
 mod tests {
     use super::*;
     use std::time::Duration;
+
+    #[test]
+    fn host_facts_are_this_linux_machine_s() {
+        let h = HostFacts::this_machine();
+        let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap();
+        assert_eq!(h.kernel.as_deref(), Some(release.trim()));
+        assert!(h.kernel_build.is_some() && h.cpus_online.is_some(), "{h:?}");
+        let rt = std::fs::read_to_string("/proc/sys/kernel/sched_rt_runtime_us").unwrap();
+        assert_eq!(h.sched_rt_runtime_us, rt.trim().parse().ok());
+        // Round trip, and an older manifest without the section still reads.
+        let back: HostFacts = serde_json::from_value(serde_json::to_value(&h).unwrap()).unwrap();
+        assert_eq!(back, h);
+    }
 
     #[test]
     fn iso_dates() {
