@@ -68,6 +68,8 @@ enum Cmd {
     },
     /// Stop everything and end the daemon.
     Shutdown,
+    /// List the rigs on this machine and what their daemons are doing.
+    Rigs,
     /// Start hil-daemon and hil-plant-sim as children, run the default experiment (or the
     /// one given), print tracking error and latency percentiles, shut both down.
     Demo {
@@ -246,6 +248,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
             at_cycle,
         } => set(rig, name, value, at_cycle),
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
+        Cmd::Rigs => rigs(),
         Cmd::Report(args) => report::report(args),
         Cmd::Identify(args) => identify::identify(args),
         Cmd::Freqresp(args) => freqresp::freqresp(args, |exp| {
@@ -305,9 +308,47 @@ fn open_client(ep: &Endpoint) -> Result<ControlClient> {
     }
 }
 
+/// Why no daemon answers for the endpoint's rig, naming the rigs that do have one here.
+fn no_daemon(ep: &Endpoint, waited: Option<Duration>) -> anyhow::Error {
+    let rig = ep.names().rig();
+    let others: Vec<String> = hil_exchange::rigs()
+        .into_iter()
+        .filter(|r| r != rig)
+        .collect();
+    let how = match waited {
+        Some(d) => format!("no hil-daemon answered for rig {rig:?} within {d:?}"),
+        None => format!("no hil-daemon serves rig {rig:?} on this machine"),
+    };
+    let known = if others.is_empty() {
+        "no other rig has a daemon here either (is hil-daemon running? as this user?)".to_owned()
+    } else {
+        format!(
+            "rigs here: {} (hil rigs shows their state)",
+            others.join(", ")
+        )
+    };
+    anyhow!("{how}; {known}")
+}
+
+/// Fails at once for a rig that no daemon has ever served here, instead of waiting.
+fn daemon_exists(ep: &Endpoint) -> Result<()> {
+    if hil_exchange::rigs().iter().any(|r| r == ep.names().rig()) {
+        Ok(())
+    } else {
+        Err(no_daemon(ep, None))
+    }
+}
+
 fn call(ep: &Endpoint, command: u32, text: &str) -> Result<Box<ControlAnswer>> {
+    daemon_exists(ep)?;
     let mut client = open_client(ep)?;
-    let ans = client.call(ep, command, text, Duration::from_secs(5))?;
+    let wait = Duration::from_secs(5);
+    let ans = match client.call(ep, command, text, wait) {
+        Err(hil_exchange::ControlCallError::Timeout { .. }) => {
+            return Err(no_daemon(ep, Some(wait)))
+        }
+        r => r?,
+    };
     if ans.code != ANSWER_OK {
         bail!("the daemon refused: {}", ans.validated_text()?);
     }
@@ -354,6 +395,39 @@ fn set(rig: &str, name: Option<String>, value: Option<f64>, at_cycle: Option<u64
             k.map_or("?".into(), |k| k.to_string()),
             ans.run_id
         ),
+    }
+    Ok(0)
+}
+
+fn rigs() -> Result<i32> {
+    let all = hil_exchange::rigs();
+    if all.is_empty() {
+        println!("no rig has a daemon on this machine (for this user)");
+        return Ok(1);
+    }
+    for rig in all {
+        let ep = Endpoint::new(&rig, &client_name())?;
+        let line = match ControlClient::open(&ep)
+            .map_err(anyhow::Error::from)
+            .and_then(|mut c| Ok(c.call(&ep, CONTROL_STATUS, "", Duration::from_millis(500))?))
+        {
+            Ok(ans) if ans.state == STATE_RUNNING => {
+                let v: serde_json::Value =
+                    serde_json::from_str(ans.validated_text().unwrap_or("")).unwrap_or_default();
+                format!(
+                    "running {} (run {}): {}/{} cycles, {} missed, {} overruns",
+                    v["running"].as_str().unwrap_or("?"),
+                    ans.run_id,
+                    ans.cycles_done,
+                    ans.cycles_total,
+                    ans.missed_samples,
+                    ans.overruns
+                )
+            }
+            Ok(ans) => state_name(ans.state).to_owned(),
+            Err(_) => "no daemon answers (stopped, or another user's)".to_owned(),
+        };
+        println!("{rig:<24} {line}");
     }
     Ok(0)
 }

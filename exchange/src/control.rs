@@ -69,6 +69,27 @@ fn factory(
         })
 }
 
+/// The rigs on this machine with a control service: a daemon serving it, or clients
+/// waiting for one. Sorted; empty when nothing can be listed.
+pub fn rigs() -> Vec<String> {
+    // As every endpoint does: iceoryx2's notes about its defaults are not for users.
+    set_log_level_from_env_or(LogLevel::Error);
+    let mut out = Vec::new();
+    let _ = ipc::Service::list(Config::global_config(), |s| {
+        let name = s.static_details.name().as_str();
+        if let Some(rig) = name
+            .strip_prefix("piezo-hil/")
+            .and_then(|r| r.strip_suffix("/control"))
+        {
+            out.push(rig.to_owned());
+        }
+        CallbackProgression::Continue
+    });
+    out.sort();
+    out.dedup();
+    out
+}
+
 /// Clients the control service admits at once.
 pub const MAX_CONTROL_CLIENTS: usize = 32;
 

@@ -22,7 +22,7 @@ mod telemetry;
 mod telemetry_ring;
 
 pub use config_error::{config_text, ConfigError};
-pub use control::{ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
+pub use control::{rigs, ControlCallError, ControlClient, ControlServer, MAX_CONTROL_CLIENTS};
 pub use daemon_link::DaemonLink;
 pub use duplex::Duplex;
 pub use endpoint::Endpoint;
