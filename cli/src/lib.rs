@@ -19,6 +19,7 @@ use hil_daemon::summary::RunSummary;
 use hil_exchange::{ControlClient, Endpoint};
 use shm_schema::*;
 
+pub mod export;
 pub mod freqresp;
 pub mod identify;
 pub mod report;
@@ -111,6 +112,8 @@ enum Cmd {
     },
     /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
     Report(report::ReportArgs),
+    /// A recorded run as a MATLAB .mat file (or CSV).
+    Export(export::ExportArgs),
     /// Frequency response of a stepped-sine or broadband run: CSV and Bode plots.
     Freqresp(freqresp::FreqrespArgs),
     /// Hysteresis and dynamics models from recorded excitation runs.
@@ -250,6 +253,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
         Cmd::Rigs => rigs(),
         Cmd::Report(args) => report::report(args),
+        Cmd::Export(args) => export::export(args),
         Cmd::Identify(args) => identify::identify(args),
         Cmd::Freqresp(args) => freqresp::freqresp(args, |exp| {
             let ep = Endpoint::new(rig, &client_name())?;

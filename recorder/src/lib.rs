@@ -12,6 +12,7 @@ pub mod csv;
 pub mod disk;
 mod error;
 pub mod manifest;
+pub mod mat;
 pub mod npy;
 pub mod record;
 pub mod session;

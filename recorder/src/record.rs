@@ -81,7 +81,8 @@ pub const COLUMNS: [Column; 11] = [
         name: "flags",
         dtype: "<u4",
         unit: "",
-        description: "bit 0 missed sample, 1 overrun, 2 output limited, 3 safe state",
+        description:
+            "bit 0 missed sample, 1 overrun, 2 output limited, 3 safe state, 4 parameter changed",
     },
 ];
 

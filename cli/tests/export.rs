@@ -1,0 +1,129 @@
+//! A recorded run leaves the project the ways labs take data: `hil export --format mat`
+//! loads in scipy.io.loadmat with the same values as telemetry.npy and the run's units,
+//! and the shipped Python reader `piezo_hil.read_run` gives a DataFrame with units and
+//! flag columns.
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn hil(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn run_dir(scratch: &Path) -> PathBuf {
+    let exp = scratch.join("exp.toml");
+    let text = hil_daemon::experiment_text::PiFfSine::new("export", "lockstep", 10_000.0, 0.2)
+        .kp(0.0)
+        .text();
+    std::fs::write(&exp, text).unwrap();
+    let runs = scratch.join("runs");
+    let o = hil(&[
+        "demo",
+        "--no-rt",
+        "--experiment",
+        exp.to_str().unwrap(),
+        "--output-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.is_dir())
+        .unwrap()
+}
+
+fn python(script: &str) -> String {
+    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python");
+    let o = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .env("PYTHONPATH", py)
+        .env("PYTHONIOENCODING", "utf-8")
+        .output()
+        .expect("python3");
+    let out = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    out
+}
+
+fn needs(module: &str) -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        hil_test_support::skip(format!(
+            "python3 cannot import {module} (.ci/run installs it)"
+        ));
+    }
+    ok
+}
+
+#[test]
+fn a_run_exports_to_mat_and_reads_into_pandas_with_units_and_flags() {
+    if !(needs("numpy") && needs("scipy") && needs("pandas")) {
+        return;
+    }
+    let scratch = std::env::temp_dir().join(format!("hil-export-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    std::fs::create_dir_all(&scratch).unwrap();
+    let dir = run_dir(&scratch);
+    let mat = scratch.join("run.mat");
+    let o = hil(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        "mat",
+        "--out",
+        mat.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = python(&format!(
+        r#"
+import json, numpy as np, scipy.io
+m = scipy.io.loadmat({mat:?})
+rec = np.load({npy:?})
+for name in rec.dtype.names:
+    a = m[name][:, 0]
+    b = rec[name].astype(float)
+    assert a.shape == b.shape, (name, a.shape, b.shape)
+    assert np.array_equal(a, b, equal_nan=True), name
+units = json.loads(str(m["units_json"][0]))
+manifest = json.loads(str(m["manifest_json"][0]))
+print(len(rec), units["y"], units["u"], manifest["summary"]["experiment"])
+"#,
+        mat = mat.display().to_string(),
+        npy = dir.join("telemetry.npy").display().to_string(),
+    ));
+    let words: Vec<&str> = out.split_whitespace().collect();
+    assert_eq!(words[0], "2000", "{out}");
+    assert_eq!(&words[1..], ["µm", "V", "export"], "{out}");
+
+    let out = python(&format!(
+        r#"
+import piezo_hil
+df = piezo_hil.read_run({dir:?})
+assert {{"t", "y", "u", "missed_sample", "overrun", "retuned"}} <= set(df.columns)
+assert df.missed_sample.dtype == bool
+print(len(df), df.attrs["units"]["y"], int(df.missed_sample.sum()))
+"#,
+        dir = dir.display().to_string()
+    ));
+    assert_eq!(
+        out.split_whitespace().collect::<Vec<_>>(),
+        ["2000", "µm", "0"],
+        "{out}"
+    );
+    // A format the tool does not write is refused by name.
+    let o = hil(&["export", dir.to_str().unwrap(), "--format", "xlsx"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("give mat or csv"));
+    let _ = std::fs::remove_dir_all(&scratch);
+}
