@@ -4,7 +4,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::Parser;
-use hil_exchange::{serve, Endpoint, IoLink};
+use hil_exchange::{Endpoint, IoLink};
 
 use crate::comedi::{ComediBackend, ComediSettings};
 use crate::serial::{SerialBackend, SerialSettings};
@@ -67,6 +67,9 @@ pub fn main_from(args: Vec<std::ffi::OsString>) -> i32 {
     }
 }
 
+/// The configuration as read (origin, text), for the announcement on every BEGIN.
+static ANNOUNCED: std::sync::OnceLock<(String, String)> = std::sync::OnceLock::new();
+
 fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     let args = Args::parse_from(args);
     let (text, origin) = hil_exchange::config_text(args.config.as_deref(), DEFAULT_DAQ_CONFIG)?;
@@ -78,6 +81,12 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
     if let (Some(dev), Some(s)) = (args.device.clone(), config.serial.as_mut()) {
         s.device = dev;
     }
+    // What the run's manifest will show: the file, and what the command line changed.
+    let mut announced = text.clone();
+    if let Some(dev) = &args.device {
+        announced.push_str(&format!("\n# --device {dev} given on the command line\n"));
+    }
+    let _ = ANNOUNCED.set((origin.clone(), announced));
     if args.print_config {
         println!("# from {origin}\n{text}");
         return Ok(());
@@ -208,7 +217,19 @@ fn run<B: Backend>(
         "hil-daq: serving rig {:?} with {name} (from config; watchdog {} periods); outputs safe",
         config.rig, config.watchdog_cycles
     );
-    let served = serve(&link, &mut driver, stop, policy, hil_rt::monotonic_ns);
+    let mut announce = hil_exchange::IoConfigPublisher::open(&ep, {
+        let (origin, text) = ANNOUNCED.get().map_or(("unknown", ""), |(o, t)| (o, t));
+        shm_schema::IoConfig::new(&format!("hil-daq on rig {}", config.rig), origin, text)
+            .context("the configuration is too long to announce")?
+    })?;
+    let served = hil_exchange::serve_announcing(
+        &link,
+        &mut driver,
+        stop,
+        policy,
+        hil_rt::monotonic_ns,
+        Some(&mut announce),
+    );
     let safe = driver.make_safe();
     let gave_up = driver.gave_up();
     let why = match (hil_rt::shutdown::signal_name(), gave_up) {

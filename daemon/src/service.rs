@@ -294,6 +294,13 @@ fn run_thread(
     done: Receiver<CycleDone>,
     finished: Sender<Finished>,
 ) {
+    // The I/O process announces its configuration on every BEGIN; the manifest keeps it.
+    let mut io_config = Endpoint::new(&cfg.rig, "hil-daemon-runs")
+        .and_then(|ep| hil_exchange::IoConfigSubscriber::open(&ep).map(|s| (ep, s)))
+        .map_err(|e| {
+            eprintln!("hil-daemon: manifests will lack the I/O process's configuration: {e}")
+        })
+        .ok();
     while let Ok(Job {
         mut prepared,
         control,
@@ -371,6 +378,9 @@ fn run_thread(
         } else {
             None
         };
+        if let Some((_, s)) = io_config.as_mut() {
+            s.forget();
+        }
         if cycle
             .send(CycleJob {
                 prepared,
@@ -389,6 +399,9 @@ fn run_thread(
         else {
             return;
         };
+        let announced = io_config
+            .as_mut()
+            .and_then(|(_, s)| s.latest().map(io_config_json));
         let fin = write_results(
             &cfg,
             &prepared,
@@ -399,9 +412,26 @@ fn run_thread(
             dir,
             recording,
             rec_error,
+            announced,
         );
         if finished.send(fin).is_err() {
             return;
+        }
+    }
+}
+
+/// An announcement as the manifest keeps it: who, from where, the text, and its settings
+/// parsed (TOML to JSON) so a reader need not parse TOML.
+fn io_config_json(c: &shm_schema::IoConfig) -> serde_json::Value {
+    match c.parts() {
+        Some((source, origin, text)) => serde_json::json!({
+            "source": source,
+            "origin": origin,
+            "settings": toml::from_str::<serde_json::Value>(text).ok(),
+            "text": text,
+        }),
+        None => {
+            serde_json::json!({ "unreadable": "the announcement's lengths or UTF-8 are wrong" })
         }
     }
 }
@@ -419,6 +449,7 @@ fn write_results(
     dir: std::io::Result<PathBuf>,
     recording: Option<Recording>,
     rec_error: Option<String>,
+    io_config: Option<serde_json::Value>,
 ) -> Finished {
     let mut summary = RunSummary::new(&prepared.experiment, outcome, rt_used, telemetry_dropped);
     let stats = match recording.map(|r| r.finish(outcome.cycles_done)) {
@@ -434,7 +465,7 @@ fn write_results(
     summary.apply_recording_failure();
     let written = dir.and_then(|d| {
         summary.write_in(outcome, &d)?;
-        let manifest = Manifest::new(
+        let mut manifest = Manifest::new(
             started,
             &cfg.rig,
             prepared.experiment.file.seed,
@@ -444,6 +475,7 @@ fn write_results(
             summary.recording.clone().unwrap_or_default(),
             serde_json::to_value(&summary).unwrap_or_default(),
         );
+        manifest.io_config = io_config;
         manifest.write(&d).map_err(std::io::Error::other)?;
         Ok(d)
     });

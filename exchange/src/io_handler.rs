@@ -106,6 +106,19 @@ pub fn serve(
     policy: PollPolicy,
     clock: impl Fn() -> u64,
 ) -> Result<ServeStats, ExchangeError> {
+    serve_announcing(link, handler, stop, policy, clock, None)
+}
+
+/// As [`serve`], announcing the I/O process's configuration on every BEGIN before it is
+/// answered, so the daemon has it for the run's manifest.
+pub fn serve_announcing(
+    link: &IoLink,
+    handler: &mut impl IoHandler,
+    stop: &AtomicBool,
+    policy: PollPolicy,
+    clock: impl Fn() -> u64,
+    mut announce: Option<&mut crate::IoConfigPublisher>,
+) -> Result<ServeStats, ExchangeError> {
     let mut stats = ServeStats::default();
     let spin_ns = policy.spin_for.as_nanos() as u64;
     let guard_ns = policy.wake_guard.map(|g| g.as_nanos() as u64);
@@ -121,6 +134,11 @@ pub fn serve(
                     last_frame = now;
                 }
                 stats.frames += 1;
+                if frame.kind == DOWNLINK_BEGIN {
+                    if let Some(a) = announce.as_deref_mut() {
+                        a.announce();
+                    }
+                }
                 let answer = match frame.validate() {
                     Ok(()) => handler.handle(&frame, now),
                     Err(_) => {

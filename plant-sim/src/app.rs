@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use crate::{SimConfig, Simulator, DEFAULT_SIM_CONFIG};
 use anyhow::{Context, Result};
 use clap::Parser;
-use hil_exchange::{serve, Endpoint, IoLink};
+use hil_exchange::{Endpoint, IoLink};
 
 /// Serve the daemon of one rig with a simulated plant, until SIGINT/SIGTERM.
 #[derive(Parser, Debug)]
@@ -92,8 +92,21 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<()> {
         config.plant,
         applied.describe()
     );
+    let source = format!("hil-plant-sim on rig {}", config.rig);
+    let mut announce = hil_exchange::IoConfigPublisher::open(
+        &ep,
+        shm_schema::IoConfig::new(&source, &origin, &text)
+            .context("the configuration is too long to announce")?,
+    )?;
     let mut sim = Simulator::new(config);
-    let stats = serve(&link, &mut sim, stop, policy, hil_rt::monotonic_ns)?;
+    let stats = hil_exchange::serve_announcing(
+        &link,
+        &mut sim,
+        stop,
+        policy,
+        hil_rt::monotonic_ns,
+        Some(&mut announce),
+    )?;
     eprintln!(
         "hil-plant-sim: stopped by {}; {} frames, {} refused, {} send failures, {} faults, {} paced sleeps, {} idle sleeps",
         hil_rt::shutdown::signal_name().unwrap_or("request"),

@@ -162,6 +162,10 @@ pub struct Manifest {
     /// The machine it ran on.
     #[serde(default)]
     pub host: HostFacts,
+    /// The I/O process's configuration as it announced it at the run's BEGIN (plant
+    /// parameters, or DAQ channels, scaling, calibration and ranges); absent if it did not.
+    #[serde(default)]
+    pub io_config: Option<serde_json::Value>,
 }
 
 /// A wall-clock instant for [`Manifest::start_time_utc`].
@@ -250,6 +254,7 @@ impl Manifest {
             recording,
             summary,
             host: HostFacts::this_machine(),
+            io_config: None,
         }
     }
 

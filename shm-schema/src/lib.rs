@@ -15,6 +15,7 @@ mod channels;
 mod control;
 mod header;
 mod io;
+mod io_config;
 mod names;
 mod telemetry;
 
@@ -22,6 +23,7 @@ pub use channels::*;
 pub use control::*;
 pub use header::*;
 pub use io::*;
+pub use io_config::*;
 pub use names::*;
 pub use telemetry::*;
 

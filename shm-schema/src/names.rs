@@ -50,6 +50,11 @@ impl ServiceNames {
         format!("piezo-hil/{}/io/uplink", self.rig)
     }
 
+    /// I/O process → daemon, [`crate::IoConfig`] on every BEGIN.
+    pub fn io_config(&self) -> String {
+        format!("piezo-hil/{}/io/config", self.rig)
+    }
+
     /// Daemon → anyone, [`crate::Telemetry`].
     pub fn telemetry(&self) -> String {
         format!("piezo-hil/{}/telemetry-batches", self.rig)

@@ -294,6 +294,32 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
         b["io_source"].as_str().unwrap_or("").split(':').next(),
         Some("serial")
     );
+    // Each run's manifest keeps what its I/O process announced at BEGIN: the DAQ's
+    // channels with their scaling and calibration, the simulator's plant.
+    let manifest = |s: &serde_json::Value| -> serde_json::Value {
+        let dir = std::path::PathBuf::from(s["output_dir"].as_str().unwrap());
+        serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap()
+    };
+    let daq = &manifest(&b)["io_config"];
+    assert!(
+        daq["source"].as_str().unwrap().starts_with("hil-daq"),
+        "{daq}"
+    );
+    assert!(
+        daq["origin"].as_str().unwrap().ends_with("daq.toml"),
+        "{daq}"
+    );
+    let set = &daq["settings"];
+    assert_eq!(set["input"][0]["um_per_volt"], 10.0, "{daq}");
+    assert_eq!(set["input"][0]["name"], "stage_y", "{daq}");
+    assert_eq!(set["output"][0]["volts_per_unit"], 1.0, "{daq}");
+    assert_eq!(set["output"][0]["max"], 10.0, "{daq}");
+    let sim = &manifest(&a)["io_config"];
+    assert!(
+        sim["source"].as_str().unwrap().starts_with("hil-plant-sim"),
+        "{sim}"
+    );
+    assert!(sim["settings"]["plant"].is_object(), "{sim}");
     let clean = |s: &serde_json::Value| s["missed_samples"] == 0 && s["overruns"] == 0;
     if clean(&a) && clean(&b) {
         for key in ["rms_error", "max_abs_error"] {
