@@ -158,6 +158,13 @@ fn draw(runs: &[Run], args: &ReportArgs, out: &Path) -> Vec<Drawn> {
 /// The charts of the runs in `args.runs`, written into `out`: for tests that look at
 /// the pixels.
 pub fn render(args: &ReportArgs, out: &Path) -> Result<Vec<Drawn>> {
+    let runs = load_all(args)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    Ok(draw(&runs, args, out))
+}
+
+/// The runs of `args`, checked and labelled.
+fn load_all(args: &ReportArgs) -> Result<Vec<Run>> {
     check_window(args)?;
     let mut runs = args
         .runs
@@ -165,19 +172,12 @@ pub fn render(args: &ReportArgs, out: &Path) -> Result<Vec<Drawn>> {
         .map(|d| load(d))
         .collect::<Result<Vec<_>>>()?;
     label_runs(&mut runs);
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    Ok(draw(&runs, args, out))
+    Ok(runs)
 }
 
 /// `hil report`.
 pub fn report(args: ReportArgs) -> Result<i32> {
-    check_window(&args)?;
-    let mut runs = args
-        .runs
-        .iter()
-        .map(|d| load(d))
-        .collect::<Result<Vec<_>>>()?;
-    label_runs(&mut runs);
+    let runs = load_all(&args)?;
     let out = args.out.clone().unwrap_or_else(|| {
         if runs.len() == 1 {
             runs[0].dir.join("report")
