@@ -25,7 +25,17 @@ pub mod identify;
 pub mod report;
 
 #[derive(Parser, Debug)]
-#[command(name = "hil", version, about = "piezo-hil client")]
+#[command(
+    name = "hil",
+    version,
+    about = "piezo-hil client",
+    after_help = "The rig's processes, as `hil PROGRAM --help` shows each:\n  \
+        daemon          the real-time daemon (hil-daemon)\n  \
+        plant-sim       the plant simulator (hil-plant-sim)\n  \
+        daq             the DAQ driver, comedi or serial (hil-daq)\n  \
+        daq-emulator    a serial DAQ board emulated on a pseudo-terminal\n  \
+        jitter          timer, exchange and loop latency measurements (hil-jitter)"
+)]
 struct Cli {
     /// Rig to talk to; `HIL_RIG` in the environment sets it for a whole shell.
     #[arg(long, global = true, env = "HIL_RIG", default_value = shm_schema::DEFAULT_RIG)]
