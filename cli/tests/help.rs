@@ -11,8 +11,14 @@ fn hil_help_names_every_program_and_each_answers_its_own_help() {
             text.lines().any(|l| l.trim_start().starts_with(program)),
             "{program} missing from hil --help:\n{text}"
         );
-        let own = Command::new(hil).args([program, "--help"]).output().unwrap();
+        let own = Command::new(hil)
+            .args([program, "--help"])
+            .output()
+            .unwrap();
         assert!(own.status.success(), "hil {program} --help failed");
-        assert!(String::from_utf8_lossy(&own.stdout).contains("Usage"), "{program}");
+        assert!(
+            String::from_utf8_lossy(&own.stdout).contains("Usage"),
+            "{program}"
+        );
     }
 }

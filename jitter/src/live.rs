@@ -75,34 +75,57 @@ impl Window {
         }
     }
 
-    /// One status line; `lost` is the subscriber's running count of lost records.
+    /// One status line; `lost` is the subscriber's running count of lost records. Its
+    /// columns are [`Window::header`]'s, by construction: cyclictest's Act (the latest
+    /// cycle), Avg and Max, with p99 beside them, in µs.
     pub fn line(&self, elapsed_s: f64, lost: u64) -> String {
         let Some(last) = &self.last else {
             return format!(
-                "{elapsed_s:7.1} s  no telemetry (is an experiment running on this rig?)  lost {lost}"
+                "{elapsed_s:>7.1} no telemetry (is an experiment running on this rig?)  lost {lost}"
             );
         };
-        let us = |v: u64| v as f64 / 1000.0;
-        let trio = |h: &LatencyHistogram| {
+        let us = |v: f64| format!("{:>7.1}", v / 1000.0);
+        let four = |h: &LatencyHistogram, act: u64| {
             let p = h.percentiles();
-            format!("{:7.1} {:7.1} {:7.1}", us(p.p50), us(p.p99), us(p.max))
+            format!(
+                "{}{}{}{}",
+                us(act as f64),
+                us(p.mean),
+                us(p.p99 as f64),
+                us(p.max as f64)
+            )
         };
         let (over, missed) = self.deltas();
         format!(
-            "{elapsed_s:7.1} s {:>7} | wake {} | exch {} | comp {} | overruns +{over} ({}) missed +{missed} ({}) lost {lost}{}",
+            "{elapsed_s:>7.1} {:>8} |{} |{} |{} | +{over} ({}) +{missed} ({}) {lost}{}",
             self.records,
-            trio(&self.wake),
-            trio(&self.exchange),
-            trio(&self.compute),
+            four(&self.wake, last.wake_latency_ns),
+            four(&self.exchange, last.exchange_ns),
+            four(&self.compute, last.compute_ns),
             last.overruns,
             last.missed_samples,
-            if last.flags & TELEMETRY_SAFE != 0 { " SAFE" } else { "" },
+            if last.flags & TELEMETRY_SAFE != 0 {
+                " SAFE"
+            } else {
+                ""
+            },
         )
     }
 
-    /// The header matching [`Window::line`].
-    pub fn header() -> &'static str {
-        "   time   cycles |    wake-up p50/p99/max |  exchange p50/p99/max |   compute p50/p99/max | (µs; totals in parentheses)"
+    /// The header matching [`Window::line`], two lines.
+    pub fn header() -> String {
+        let group = |name: &str| format!("{name:^28}");
+        let cols = format!("{:>7}{:>7}{:>7}{:>7}", "Act", "Avg", "p99", "Max");
+        format!(
+            "{:>7} {:>8} |{} |{} |{} | overruns (total) missed (total) lost\n{:>7} {:>8} |{cols} |{cols} |{cols} |",
+            "",
+            "",
+            group("wake-up (µs)"),
+            group("exchange (µs)"),
+            group("compute (µs)"),
+            "time s",
+            "cycles",
+        )
     }
 
     /// Empties the window, keeping the last record for the next window's deltas.
@@ -132,6 +155,25 @@ mod tests {
     }
 
     #[test]
+    fn the_header_s_columns_are_the_line_s() {
+        let mut w = Window::new();
+        w.add(&rec(10, 5_000, 3, 1));
+        let line = w.line(1.0, 0);
+        let header = Window::header();
+        let bars = |s: &str| {
+            s.chars()
+                .enumerate()
+                .filter(|(_, c)| *c == '|')
+                .map(|(i, _)| i)
+                .collect::<Vec<_>>()
+        };
+        for h in header.lines() {
+            assert_eq!(bars(h), bars(&line), "\n{header}\n{line}");
+        }
+        assert!(header.contains("Act") && header.contains("Avg"));
+    }
+
+    #[test]
     fn window_summarises_and_counts_new_events() {
         let mut w = Window::new();
         w.add(&rec(10, 5_000, 3, 1));
@@ -142,9 +184,12 @@ mod tests {
         assert_eq!(w.records, 3);
         assert_eq!(w.deltas(), (1, 2));
         let line = w.line(1.0, 7);
-        assert!(line.contains("overruns +1 (4)"), "{line}");
-        assert!(line.contains("missed +2 (3)"), "{line}");
-        assert!(line.contains("lost 7"), "{line}");
+        assert!(line.ends_with("| +1 (4) +2 (3) 7"), "{line}");
+        // Act is the latest cycle's: 6 µs wake-up, 12 µs exchange.
+        assert!(
+            line.contains("|    6.0") && line.contains("|   12.0"),
+            "{line}"
+        );
         assert!(w.wake.percentiles().max >= 49_000);
         w.reset();
         assert!(w.line(2.0, 7).contains("no telemetry"));
