@@ -167,13 +167,16 @@ fn live_shows_a_publishers_timing() {
     }
     let out = child.wait_with_output().unwrap();
     let text = ok(&out);
+    // Status lines: the time, then the cycles; the header's lines and "no telemetry"
+    // lines are not.
     let busy: Vec<&str> = text
         .lines()
-        .filter(|l| l.contains("| wake") && !l.contains("no telemetry"))
+        .filter(|l| l.contains(" | +") && !l.contains("no telemetry"))
         .collect();
     assert!(!busy.is_empty(), "{text}");
     assert!(busy.iter().all(|l| l.contains("   12.3")), "{text}");
-    let last = text.lines().last().unwrap();
-    let lost: u64 = last.rsplit("lost ").next().unwrap().trim().parse().unwrap();
+    // The last column is the records the viewer lost.
+    let last = busy.last().unwrap();
+    let lost: u64 = last.rsplit(' ').next().unwrap().trim().parse().unwrap();
     assert!(lost >= 1, "{text}");
 }
