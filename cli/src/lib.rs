@@ -99,6 +99,9 @@ enum Cmd {
     Freqresp(freqresp::FreqrespArgs),
     /// Hysteresis and dynamics models from recorded excitation runs.
     Identify(identify::IdentifyArgs),
+    /// The lab console: a web page for this rig (scope, timing, state, control, past
+    /// runs, tuning) on 127.0.0.1:8470.
+    Console(hil_console::ConsoleArgs),
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -229,6 +232,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         Cmd::Shutdown => simple(rig, CONTROL_SHUTDOWN),
         Cmd::Report(args) => report::report(args),
         Cmd::Identify(args) => identify::identify(args),
+        Cmd::Console(args) => hil_console::run(rig, args),
         Cmd::Freqresp(args) => freqresp::freqresp(args, |exp| {
             let ep = Endpoint::new(rig, &client_name())?;
             let done = submit(&ep, &read(exp)?, false, hil_rt::shutdown::install()?)?;
