@@ -242,3 +242,21 @@ pub fn parse(text: &str) -> Result<Vec<(String, String, f64)>, String> {
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_checker_refuses_what_prometheus_would() {
+        assert!(super::parse("a_b{rig=\"x\",q=\"0.5\"} 1.5\nc 2\nd{} NaN\n").is_ok());
+        for bad in [
+            "1abc 1",
+            "a{rig=x} 1",
+            "a{rig=\"x\" 1",
+            "a 1 2 x",
+            "a-b 1",
+            "a",
+        ] {
+            assert!(super::parse(bad).is_err(), "{bad}");
+        }
+    }
+}

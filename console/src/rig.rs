@@ -504,3 +504,57 @@ fn call(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(k: u64, y: f64, flags: u32) -> Telemetry {
+        let mut t = Telemetry::new(Header::new(k, 0, 0));
+        t.t = k as f64 * 1e-4;
+        t.y = y;
+        t.u = 2.0 * y;
+        t.flags = flags;
+        t.wake_latency_ns = 1_000 + k;
+        t
+    }
+
+    #[test]
+    fn a_chunk_keeps_every_peak_and_mark() {
+        // 10 000 cycles into 64 buckets: a one-cycle spike must survive as a bucket max.
+        let recs: Vec<_> = (0..10_000)
+            .map(|k| match k {
+                4321 => rec(k, 99.0, TELEMETRY_OVERRUN),
+                777 => rec(k, -50.0, TELEMETRY_MISSED_SAMPLE | TELEMETRY_RETUNED),
+                _ => rec(k, (k as f64 * 0.01).sin(), 0),
+            })
+            .collect();
+        let c = scope_chunk(&recs);
+        let y: Vec<f64> = serde_json::from_value(c["y"].clone()).unwrap();
+        let t: Vec<f64> = serde_json::from_value(c["t"].clone()).unwrap();
+        assert_eq!(y.len(), t.len());
+        assert!(y.len() <= 2 * BUCKETS_PER_CHUNK);
+        assert!(t.windows(2).all(|w| w[0] <= w[1]), "time runs forward");
+        assert!(y.contains(&99.0) && y.contains(&-50.0));
+        let marks = c["marks"].as_array().unwrap();
+        let kinds: Vec<&str> = marks.iter().map(|m| m[1].as_str().unwrap()).collect();
+        assert_eq!(kinds, ["missed", "retuned", "overrun"]);
+        assert_eq!(c["k"], 9_999);
+    }
+
+    #[test]
+    fn timing_restarts_with_a_new_run() {
+        let mut t = Timing::new();
+        for k in 0..100 {
+            t.add(&rec(k, 0.0, if k == 5 { TELEMETRY_LIMITED } else { 0 }));
+        }
+        assert_eq!(t.wake.count(), 100);
+        assert_eq!(t.limited, 1);
+        assert!(t.wake.quantiles()[3] >= 1_099);
+        t.add(&rec(0, 0.0, 0));
+        assert_eq!(t.wake.count(), 1);
+        assert_eq!(t.limited, 0);
+        let j = t.to_json();
+        assert_eq!(j["wake"]["bins"].as_array().unwrap().len(), TIMING_BINS + 1);
+    }
+}
