@@ -252,7 +252,7 @@ function renderParams(ps) {
   }
   el.innerHTML = ps.map((p, i) => `<div class="p"><label for="pv${i}">${esc(p.name)}</label>
     <input id="pv${i}" data-name="${esc(p.name)}" value="${esc(p.value)}" size="10">
-    <span>${p.min == null ? '' : '≥ ' + esc(p.min)} ${p.max == null ? '' : '≤ ' + esc(p.max)}</span>
+    <span>${p.range != null ? esc(p.range) : (p.min == null ? '' : '≥ ' + esc(p.min)) + ' ' + (p.max == null ? '' : '≤ ' + esc(p.max))}</span>
     <button data-i="${i}">Set</button></div>`).join('');
   el.querySelectorAll('button').forEach((b) => b.onclick = () => {
     const inp = $('pv' + b.dataset.i);

@@ -13,12 +13,7 @@ use hil_latency::LatencyHistogram;
 use serde_json::{json, Value};
 use shm_schema::*;
 
-/// The online-tuning command of the control service. Kept here alone so the merge with
-/// the daemon side that defines it in shm-schema is a one-line change.
-pub const CONTROL_SET: u32 = 7;
-/// Telemetry flag of the cycle where a parameter change took effect (same note as
-/// [`CONTROL_SET`]).
-pub const TELEMETRY_RETUNED: u32 = 1 << 4;
+pub use shm_schema::{CONTROL_SET, TELEMETRY_RETUNED};
 
 /// Scope chunks go out this often; the page redraws at about the same rate.
 const CHUNK_EVERY: Duration = Duration::from_millis(50);

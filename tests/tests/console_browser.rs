@@ -16,8 +16,7 @@ use serde_json::{json, Value};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
-/// The console's constant until shm-schema carries it (see hil_console::rig).
-const RETUNED: u32 = hil_console::rig::TELEMETRY_RETUNED;
+use shm_schema::TELEMETRY_RETUNED as RETUNED;
 
 struct Killed(Child);
 
