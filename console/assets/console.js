@@ -187,7 +187,10 @@ function drawHist(id, h, edges) {
     ctx.fillRect(5 + i * bw, base - hh, Math.max(1, bw - 1), hh);
   }
   ctx.fillStyle = '#333'; ctx.font = '10px sans-serif';
-  for (const [i, l] of [[0, '0.1'], [10, '1'], [20, '10'], [30, '100'], [40, '1000'], [50, '10⁴ µs']]) ctx.fillText(l, 5 + i * bw, c.height - 4);
+  for (const [i, l] of [[0, '0.1 µs'], [10, '1'], [20, '10'], [30, '100'], [40, '1 ms']]) ctx.fillText(l, 5 + i * bw, c.height - 4);
+  ctx.textAlign = 'right';
+  ctx.fillText('10 ms', c.width - 2, c.height - 4);
+  ctx.textAlign = 'left';
   ctx.fillStyle = '#d62728';
   for (const q of [h.p99, h.p999]) {
     if (!q) continue;
@@ -286,7 +289,7 @@ async function loadRuns() {
     const pngs = r.files.filter((f) => f.path.endsWith('.png'));
     const files = r.files.map((f) => `<a href="${href(f.path)}?download=1">${esc(f.path)}</a> (${f.size} B)`).join('<br>');
     return `<tr><td><b>${esc(r.name)}</b><br>${esc(r.experiment || '')} ${esc(r.mode || '')} ${r.rate_hz ? esc(r.rate_hz) + ' Hz' : ''}</td>
-      <td class="${r.fault ? 'bad' : ''}">${esc(r.end || 'no summary')}</td>
+      <td class="${r.fault ? 'bad' : ''}">${esc(r.end || 'no summary yet (still running?)')}</td>
       <td>${esc(r.cycles_done ?? '–')} / ${esc(r.cycles_planned ?? '–')}</td>
       <td>${esc(r.missed_samples ?? '–')} / ${esc(r.overruns ?? '–')}</td>
       <td>${fmt(r.max_abs_error)} µm</td>

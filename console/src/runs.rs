@@ -29,7 +29,7 @@ pub fn list(root: &Path) -> Value {
             (m, e.path())
         })
         .collect();
-    dirs.sort_by(|a, b| b.0.cmp(&a.0));
+    dirs.sort_by_key(|d| std::cmp::Reverse(d.0));
     let runs: Vec<Value> = dirs
         .into_iter()
         .take(MAX_RUNS)
