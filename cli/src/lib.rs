@@ -128,6 +128,9 @@ enum Cmd {
     Freqresp(freqresp::FreqrespArgs),
     /// Hysteresis and dynamics models from recorded excitation runs.
     Identify(identify::IdentifyArgs),
+    /// The lab console: a web page for this rig (scope, timing, state, control, past
+    /// runs, tuning) on 127.0.0.1:8470.
+    Console(hil_console::ConsoleArgs),
 }
 
 /// The `hil` program: parses the process's arguments and exits with its status.
@@ -265,6 +268,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
         Cmd::Report(args) => report::report(args),
         Cmd::Export(args) => export::export(args),
         Cmd::Identify(args) => identify::identify(args),
+        Cmd::Console(args) => hil_console::run(rig, args),
         Cmd::Freqresp(args) => freqresp::freqresp(args, |exp| {
             let ep = Endpoint::new(rig, &client_name())?;
             let done = submit(&ep, &read(exp)?, false, hil_rt::shutdown::install()?)?;
