@@ -493,6 +493,8 @@ fn handle(
                     "mode": r.mode,
                     "rate_hz": r.rate_hz,
                     "parameters": r.knobs.list(),
+                    "io_source": c.io_source.get(),
+                    "output_dir": c.run_dir.get(),
                     "changes": r.changes.iter().map(|c| &c.1).collect::<Vec<_>>(),
                 })
                 .to_string(),

@@ -90,6 +90,10 @@ pub struct RunControl {
     pub missed_samples: AtomicU64,
     /// Overruns so far.
     pub overruns: AtomicU64,
+    /// Who answered the BEGIN, once it has (set during the handshake, before any cycle).
+    pub io_source: std::sync::OnceLock<String>,
+    /// The run's directory, once the run thread made it.
+    pub run_dir: std::sync::OnceLock<std::path::PathBuf>,
 }
 
 /// Why a run ended.
@@ -396,6 +400,10 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             .map_err(|e| EndReason::Transport(e.to_string()))?;
         let t0 = self.clock.now();
         let mut last_begin = t0;
+        // A card's first configuration can fail for a moment (a serial board still
+        // starting, a loaded machine): the BEGIN is repeated for the whole budget, and
+        // only a fault that lasts ends the run as one.
+        let mut fault = None;
         loop {
             // An I/O process that is still starting (its timer calibration takes 0.3 s)
             // has no subscriber yet and never sees a frame sent before it: say BEGIN again.
@@ -411,6 +419,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                     self.out.io_status_seen |= up.status;
                     if up.kind == UPLINK_READY {
                         self.out.io_source = up.source().to_owned();
+                        let _ = self.ctl.io_source.set(self.out.io_source.clone());
                         let map = up.channel_map().map_err(|e| {
                             EndReason::IoFault(format!(
                                 "the I/O process declared channels the daemon cannot use: \
@@ -422,10 +431,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                         break;
                     }
                     if up.kind == UPLINK_STATUS && up.status & STATUS_DEVICE_FAULT != 0 {
-                        return Err(EndReason::IoFault(format!(
-                            "the I/O process could not begin the experiment ({}); see its log",
-                            status_words(up.status)
-                        )));
+                        fault = Some(up.status);
                     }
                 }
                 Ok(_) => {}
@@ -434,6 +440,13 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             if self.clock.now().saturating_sub(t0) > BEGIN_TIMEOUT_NS
                 || self.shutdown.load(Ordering::Relaxed)
             {
+                if let Some(status) = fault {
+                    return Err(EndReason::IoFault(format!(
+                        "the I/O process could not begin the experiment ({}), asked again for \
+                         2 s; see its log",
+                        status_words(status)
+                    )));
+                }
                 return Err(EndReason::NoPeer(
                     "no I/O process answered the experiment start within 2 s: is \
                      hil-plant-sim or hil-daq running for this rig?"

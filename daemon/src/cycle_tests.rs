@@ -93,6 +93,8 @@ enum Begin {
     Nothing,
     /// A READY for another BEGIN first, then the right one.
     StaleThenReady,
+    /// A device fault for the first BEGIN, a READY for the next.
+    FaultThenReady,
 }
 
 impl Script {
@@ -169,6 +171,12 @@ impl DaemonPort for Script {
                     self.deliver(now, up);
                 }
                 Begin::Nothing => {}
+                Begin::FaultThenReady => {
+                    let mut up = self.up(UPLINK_STATUS, frame.header.seq);
+                    up.status |= STATUS_DEVICE_FAULT;
+                    self.deliver(now, up);
+                    self.begin = Begin::Ready;
+                }
                 Begin::StaleThenReady => {
                     let mut stale = self.ready(frame.header.seq ^ 2);
                     stale.status = STATUS_WATCHDOG_TRIPPED;
@@ -676,6 +684,24 @@ fn a_fault_status_at_the_handshake_is_an_io_fault_in_words() {
     };
     assert!(why.contains("device fault"), "{why}");
     assert!(!why.contains("0x"), "status bits by name, not hex: {why}");
+}
+
+#[test]
+fn a_fault_at_the_first_begin_is_asked_again_and_a_ready_then_runs() {
+    let clock = VClock::new();
+    let mut prep = experiment("realtime", 10_000.0, 20, "");
+    let r = go(
+        &mut prep,
+        clock.clone(),
+        Script::new(&clock, Begin::FaultThenReady, |_| Answer::After(1_000)),
+    );
+    assert_eq!(r.out.end, EndReason::Completed);
+    assert_eq!(r.port.sent_kinds(DOWNLINK_BEGIN).len(), 2);
+    assert_ne!(
+        r.out.io_status_seen & STATUS_DEVICE_FAULT,
+        0,
+        "the fault stays on record"
+    );
 }
 
 #[test]

@@ -339,6 +339,9 @@ fn run_thread(
         let started = StartTime::now();
         let root = PathBuf::from(&cfg.output_dir);
         let dir = create_run_dir(&root, &prepared.experiment.file.name);
+        if let Ok(d) = &dir {
+            let _ = control.run_dir.set(d.clone());
+        }
         let mut rec_error = None;
         let stop_run = control.clone();
         let recording = match (&dir, cfg.recording.enabled) {
