@@ -1,6 +1,8 @@
-//! The report of a 2 kHz realtime run with missed samples, an overrun gap and a spike far
-//! beyond the rest: every chart is drawn inside its plot area, with the evaluation window
-//! shaded and the missed samples and overruns marked. Checked on the pixels of the PNGs.
+//! The report of a 2 kHz run with what a realtime run on a loaded machine records (missed
+//! samples, an overrun gap, wake-up latencies, a spike far beyond the rest): every chart is
+//! drawn inside its plot area, with the evaluation window shaded and the missed samples and
+//! overruns marked. Checked on the pixels of the PNGs. The run itself is lockstep, so the
+//! test does not depend on the machine keeping a deadline; the disturbances are written in.
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -9,7 +11,7 @@ use hil_recorder::{read_npy, NpyWriter, NPY_FILE};
 use shm_schema::{TELEMETRY_MISSED_SAMPLE, TELEMETRY_OVERRUN};
 
 fn experiment() -> String {
-    hil_daemon::experiment_text::PiFfSine::new("rt-2khz", "realtime", 2_000.0, 1.5)
+    hil_daemon::experiment_text::PiFfSine::new("rt-2khz", "lockstep", 2_000.0, 1.5)
         .kp(0.0)
         .set("on_missed_sample = \"hold\"\npeer_lost_after = 1000")
         .evaluate("skip_s = 0.5")
@@ -45,6 +47,9 @@ fn run_dir(scratch: &Path) -> PathBuf {
 fn disturb(dir: &Path) -> (usize, usize) {
     let path = dir.join(NPY_FILE);
     let mut recs = read_npy(&path).unwrap();
+    for (i, r) in recs.iter_mut().enumerate() {
+        r.wake_latency = 20_000 + (i as u32 % 97) * 300;
+    }
     for r in &mut recs[1_000..1_005] {
         r.y = f64::NAN;
         r.e = f64::NAN;
