@@ -29,6 +29,11 @@ fn second_user() -> Option<(u32, u32)> {
         skip("not root: cannot act as a second user");
         return None;
     }
+    // One useradd at a time: two at once (this file's tests run in parallel) each wrote
+    // /etc/passwd from their own reading of it, and the account a test made was gone,
+    // its uid reused, by the time it named the planted file's owner.
+    static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = MAKING.lock().unwrap_or_else(|e| e.into_inner());
     let lookup = || nix::unistd::User::from_name(SECOND_USER).ok().flatten();
     if lookup().is_none() {
         let made = Command::new("useradd")
@@ -40,7 +45,6 @@ fn second_user() -> Option<(u32, u32)> {
                 SECOND_USER,
             ])
             .status();
-        // A parallel test may have made it meanwhile.
         if lookup().is_none() {
             skip(&format!("useradd {SECOND_USER} failed ({made:?})"));
             return None;
