@@ -3,7 +3,7 @@
 'use strict';
 
 // Counters a test (or a curious user) can read from outside.
-const H = window.hilConsole = { chunks: 0, yPoints: 0, draws: 0, state: null, timing: null };
+const H = window.hilConsole = { chunks: 0, yPoints: 0, draws: 0, state: null, timing: null, view: null };
 const $ = (id) => document.getElementById(id);
 const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' }[c]));
 const fmt = (v, d = 3) => (typeof v === 'number' && isFinite(v)) ? v.toPrecision(d) : '–';
@@ -16,6 +16,18 @@ const KEEP_S = 30;
 const buf = { t: [], r: [], y: [], u: [], e: [], marks: [] };
 const loop = { u: [], y: [] };
 let lastK = -1;
+H.isPaused = () => paused;
+H.isZoomed = () => zoomed;
+H.xRange = () => plots.length ? [plots[0].scales.x.min, plots[0].scales.x.max] : null;
+// r at time t, linearly between the kept points (null outside them).
+H.rAt = (t) => {
+  const T = buf.t, n = T.length;
+  if (n < 2 || t < T[0] || t > T[n - 1]) return null;
+  let lo = 0, hi = n - 1;
+  while (hi - lo > 1) { const m = (lo + hi) >> 1; if (T[m] <= t) lo = m; else hi = m; }
+  const f = T[hi] > T[lo] ? (t - T[lo]) / (T[hi] - T[lo]) : 0;
+  return buf.r[lo] + f * (buf.r[hi] - buf.r[lo]);
+};
 
 function post(cmd) {
   return fetch('/api/command', {
@@ -48,22 +60,25 @@ function onScope(m) {
   if (loop.u.length > maxLoop) { loop.u.splice(0, loop.u.length - maxLoop); loop.y.splice(0, loop.y.length - maxLoop); }
 }
 
-// The start of the view: with the trigger on, the latest upward crossing of the
+// The start of the view: with the trigger on, the latest rising crossing of the
 // reference's mid-level that still leaves a whole window after it, so a periodic
-// reference stands still.
+// reference stands still. A crossing counts only after r was below the mid-level by a
+// tenth of its span (a Schmitt trigger): noise or a min/max pair at the level is no edge.
 function viewStart(w) {
   const t = buf.t, r = buf.r, n = t.length;
   const tEnd = t[n - 1];
   if (!$('trigger').checked) return tEnd - w;
+  let i0 = n - 1;
+  while (i0 > 0 && t[i0 - 1] >= tEnd - 3 * w) i0--;
   let lo = Infinity, hi = -Infinity;
-  for (let i = 0; i < n; i++) if (t[i] >= tEnd - 3 * w) { if (r[i] < lo) lo = r[i]; if (r[i] > hi) hi = r[i]; }
-  const mid = (lo + hi) / 2;
-  for (let i = n - 1; i > 0; i--) {
-    if (t[i] + w > tEnd) continue;
-    if (t[i] < tEnd - 3 * w) break;
-    if (r[i - 1] < mid && r[i] >= mid) return t[i];
+  for (let i = i0; i < n; i++) { if (r[i] < lo) lo = r[i]; if (r[i] > hi) hi = r[i]; }
+  const mid = (lo + hi) / 2, band = (hi - lo) / 10;
+  let armed = false, at = null;
+  for (let i = i0; i < n && t[i] + w <= tEnd; i++) {
+    if (r[i] < mid - band) armed = true;
+    else if (armed && r[i] >= mid) { at = t[i]; armed = false; }
   }
-  return tEnd - w;
+  return at === null ? tEnd - w : at;
 }
 
 // Min and max per pixel column: a window of 100 000 cycles becomes at most two points a
@@ -146,6 +161,7 @@ function drawScope() {
   plots[2].setData([d.t, d.e]);
   for (const p of plots) p.setScale('x', { min: t0, max: t1 });
   H.draws++;
+  H.view = { t0, t1, tEnd: buf.t[buf.t.length - 1] };
   $('scope-info').textContent = `${d.t.length} points of ${buf.t.length} kept; t = ${fmt(t1, 5)} s`;
   drawLoop(w);
 }

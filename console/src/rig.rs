@@ -391,12 +391,23 @@ pub fn scope_chunk(recs: &[Telemetry]) -> Value {
         .iter()
         .enumerate()
         {
-            let (lo, hi) = bucket
-                .iter()
-                .map(get)
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
-                    (l.min(v), h.max(v))
-                });
+            // The extremes in the order they happened: a falling stretch drawn max then
+            // min stays a falling line, not a saw-tooth (and the trigger sees no false
+            // rising edges in it).
+            let (mut lo, mut hi) = ((f64::INFINITY, 0), (f64::NEG_INFINITY, 0));
+            for (j, v) in bucket.iter().map(get).enumerate() {
+                if v < lo.0 {
+                    lo = (v, j);
+                }
+                if v > hi.0 {
+                    hi = (v, j);
+                }
+            }
+            let (lo, hi) = if lo.1 <= hi.1 {
+                (lo.0, hi.0)
+            } else {
+                (hi.0, lo.0)
+            };
             if bucket.len() > 1 {
                 tr[i].push(lo);
                 tr[i].push(hi);

@@ -1,7 +1,8 @@
 //! `hil console` in a real browser (Debian's headless Chromium through chromedriver)
 //! against a rig running a realtime experiment on the simulator: the scope's y trace
-//! moves, the page starts and stops the run, a parameter refused by the daemon shows its
-//! refusal, and a screenshot of the page lands in the run directory. Once the daemon
+//! moves, the trigger holds a periodic reference still, a drag zooms and pauses, an
+//! uploaded file is checked with the daemon's messages, the page starts and stops the run,
+//! a parameter refused by the daemon shows its refusal, and a screenshot of the page lands in the run directory. Once the daemon
 //! publishes its tunable parameters, a change of kp from the page is found in the
 //! recording at one cycle with the RETUNED flag, u continuous across it.
 use std::io::{BufRead, BufReader};
@@ -10,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use fantoccini::actions::{InputSource, MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
 use fantoccini::{Client, ClientBuilder, Locator};
 use hil_tests::*;
 use serde_json::{json, Value};
@@ -243,6 +245,184 @@ async fn start_from_page(c: &Client, tag: &str) {
     until(c, "window.hilConsole.state.state == 'running' && window.hilConsole.state.telemetry.records > 0", Duration::from_secs(30)).await;
 }
 
+/// The scope's own controls, as a user works them: the trigger, a drag to zoom, and an
+/// experiment file picked from disk.
+async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
+    // Triggered, each redraw starts on an upward crossing of the 10 Hz reference's
+    // mid-level, so successive views start a whole number of periods apart.
+    const PERIOD: f64 = 0.1;
+    c.find(Locator::Id("trigger"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    let mut starts = Vec::new();
+    for _ in 0..5 {
+        let d = js(c, "window.hilConsole.draws").await.as_u64().unwrap();
+        until(
+            c,
+            &format!("window.hilConsole.draws > {d}"),
+            Duration::from_secs(10),
+        )
+        .await;
+        let v = js(c, "window.hilConsole.view").await;
+        let t0 = v["t0"].as_f64().unwrap();
+        let tend = v["tEnd"].as_f64().unwrap();
+        assert!(t0 + 0.5 <= tend + 1e-9, "the view ends past the data: {v}");
+        let before = js(c, &format!("window.hilConsole.rAt({})", t0 - 0.004)).await;
+        let after = js(c, &format!("window.hilConsole.rAt({})", t0 + 0.004)).await;
+        assert!(
+            before.as_f64().unwrap() < after.as_f64().unwrap(),
+            "the triggered view at t = {t0} does not start on a rising r: {before} then {after}"
+        );
+        starts.push(t0);
+        tokio::time::sleep(Duration::from_millis(150)).await;
+    }
+    for w in starts.windows(2) {
+        let periods = (w[1] - w[0]) / PERIOD;
+        assert!(
+            (periods - periods.round()).abs() < 0.05,
+            "triggered views {starts:?} are not whole periods apart"
+        );
+    }
+    assert!(
+        starts.last() > starts.first(),
+        "the triggered view never moved on: {starts:?}"
+    );
+    c.find(Locator::Id("trigger"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+
+    // A drag across the top plot zooms into it and pauses the scope; Reset zoom resumes.
+    let over = c.find(Locator::Css("#plot-ry .u-over")).await.unwrap();
+    let (_, _, width, _) = over.rectangle().await.unwrap();
+    let drag = MouseActions::new("mouse".into())
+        .then(PointerAction::MoveToElement {
+            element: over.clone(),
+            duration: None,
+            x: -width / 4.0,
+            y: 0.0,
+        })
+        .then(PointerAction::Down {
+            button: MOUSE_BUTTON_LEFT,
+        })
+        .then(PointerAction::MoveBy {
+            duration: Some(Duration::from_millis(200)),
+            x: width / 4.0,
+            y: 0.0,
+        })
+        .then(PointerAction::Up {
+            button: MOUSE_BUTTON_LEFT,
+        });
+    c.perform_actions(drag).await.unwrap();
+    until(
+        c,
+        "window.hilConsole.isZoomed() && window.hilConsole.isPaused()",
+        Duration::from_secs(5),
+    )
+    .await;
+    let x = js(c, "window.hilConsole.xRange()").await;
+    let span = x[1].as_f64().unwrap() - x[0].as_f64().unwrap();
+    assert!(
+        span > 0.05 && span < 0.4,
+        "a drag over a quarter of a 0.5 s window shows {span} s"
+    );
+    let d = js(c, "window.hilConsole.draws").await.as_u64().unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(
+        js(c, "window.hilConsole.draws").await.as_u64().unwrap(),
+        d,
+        "the scope kept drawing while zoomed"
+    );
+    c.find(Locator::Id("unzoom"))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+    until(
+        c,
+        &format!("!window.hilConsole.isZoomed() && window.hilConsole.draws > {d}"),
+        Duration::from_secs(5),
+    )
+    .await;
+
+    // Files picked from disk are checked by the daemon, with its messages and line.
+    let good = lab.dir.join("picked.toml");
+    std::fs::write(
+        &good,
+        PiFfSine::new("picked", "realtime", 2000.0, 1.0).text(),
+    )
+    .unwrap();
+    let bad = lab.dir.join("picked-bad.toml");
+    std::fs::write(
+        &bad,
+        PiFfSine::new("picked-bad", "realtime", 2000.0, 1.0)
+            .text()
+            .replace("frequency = 10.0", "frequency = -10.0"),
+    )
+    .unwrap();
+    let file = c.find(Locator::Id("exp-file")).await.unwrap();
+    file.send_keys(&good.display().to_string()).await.unwrap();
+    let msg = until(
+        c,
+        "(m => m.textContent.startsWith('picked: ok') && m.textContent)(document.getElementById('control-msg'))",
+        Duration::from_secs(20),
+    )
+    .await;
+    assert_eq!(
+        js(c, "document.getElementById('control-msg').className").await,
+        "ok",
+        "{msg}"
+    );
+    file.clear().await.unwrap();
+    file.send_keys(&bad.display().to_string()).await.unwrap();
+    let msg = until(
+        c,
+        "(m => m.textContent.includes('picked-bad.toml') && m.textContent)(document.getElementById('control-msg'))",
+        Duration::from_secs(20),
+    )
+    .await;
+    let text = msg.as_str().unwrap();
+    assert_eq!(
+        js(c, "document.getElementById('control-msg').className").await,
+        "bad",
+        "{msg}"
+    );
+    assert!(
+        text.contains("reference.frequency") && text.contains("got -10"),
+        "the refusal names the key and the value: {text}"
+    );
+    println!("picked file with a bad value: {text}");
+    // A file that is not TOML: the parser's line and column.
+    let broken = lab.dir.join("picked-broken.toml");
+    let mut lines: Vec<String> = PiFfSine::new("picked-broken", "realtime", 2000.0, 1.0)
+        .text()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    lines.insert(3, "rate_hz = = 2000".into());
+    std::fs::write(&broken, lines.join("\n")).unwrap();
+    file.clear().await.unwrap();
+    file.send_keys(&broken.display().to_string()).await.unwrap();
+    let msg = until(
+        c,
+        "(m => m.textContent.includes('picked-broken.toml') && m.textContent)(document.getElementById('control-msg'))",
+        Duration::from_secs(20),
+    )
+    .await;
+    let text = msg.as_str().unwrap();
+    assert!(
+        text.contains("line 4"),
+        "the refusal of a file that is not TOML names its line: {text}"
+    );
+    println!("picked broken file: {text}");
+}
+
 #[test]
 fn the_page_watches_starts_and_stops_a_realtime_run() {
     if let Some(why) = unusable() {
@@ -310,6 +490,8 @@ fn the_page_watches_starts_and_stops_a_realtime_run() {
         if params.is_array() {
             assert!(refusal.as_str().unwrap().contains("refused"), "{refusal}");
         }
+
+        trigger_zoom_and_upload(&c, &lab).await;
 
         // Timing histograms filled, and the page's picture in the run directory.
         until(
