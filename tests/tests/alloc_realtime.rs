@@ -1,6 +1,7 @@
 //! Zero heap allocations per cycle in realtime mode with the daemon's whole telemetry path
 //! attached: the ring, the thread that publishes over iceoryx2, the recorder writing the
-//! run's files, and a live subscriber (as `hil-jitter live` is) that attaches mid-run.
+//! run's files, a live subscriber (as `hil-jitter live` is) that attaches mid-run, and the
+//! lab console (`hil console`, its own process) subscribed throughout.
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -52,6 +53,7 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
             n + tap.forward(&mut publisher) as u64
         })
     };
+    let console = Console::start(&rig);
     let shutdown = AtomicBool::new(false);
     let out_dir = std::env::temp_dir().join(format!("{rig}-runs"));
     let mut measure = |cycles: u64, live: bool| {
@@ -111,6 +113,9 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
         assert!(stats.records_written > 0, "the recorder wrote the run");
         counts.push((cycles, c));
     }
+    let seen = console.records_seen();
+    println!("the console received {seen} telemetry records");
+    assert!(seen > 0.0, "the console was subscribed to the runs");
     done.store(true, Ordering::Relaxed);
     let forwarded = forwarder.join().unwrap();
     assert!(forwarded > 0);
@@ -124,4 +129,59 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
         long.allocs as i64 - short.allocs as i64
     );
     let _ = std::fs::remove_dir_all(&out_dir);
+}
+
+/// `hil console` on the rig, stopped on drop.
+struct Console {
+    child: std::process::Child,
+    addr: String,
+}
+
+impl Console {
+    fn start(rig: &str) -> Self {
+        use std::io::BufRead;
+        let mut child = std::process::Command::new(hil_binary())
+            .args(["console", "--rig", rig, "--port", "0", "--rt-cpu", "1"])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .expect("start hil console");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .expect("the console's address line");
+        let addr = line
+            .split("http://")
+            .nth(1)
+            .and_then(|r| r.split('/').next())
+            .unwrap_or_else(|| panic!("no address in {line:?}"))
+            .to_owned();
+        Self { child, addr }
+    }
+
+    /// `hil_console_telemetry_records_total` from its /metrics.
+    fn records_seen(&self) -> f64 {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(&self.addr).unwrap();
+        write!(
+            s,
+            "GET /metrics HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n\r\n",
+            self.addr
+        )
+        .unwrap();
+        let mut body = String::new();
+        s.read_to_string(&mut body).unwrap();
+        body.lines()
+            .find_map(|l| l.strip_prefix("hil_console_telemetry_records_total{"))
+            .and_then(|rest| rest.split("} ").nth(1))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no record count in the console's metrics:\n{body}"))
+    }
+}
+
+impl Drop for Console {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
 }
