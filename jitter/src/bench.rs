@@ -1,7 +1,8 @@
 //! `hil-jitter bench`: in one invocation, the anchors this machine allows (cyclictest, a
 //! raw iceoryx2 round trip) and the daemon's own loop against the simulator at 10, 20, 50
 //! and 100 kHz, the papers' loop in real time against the same loop in lockstep, lockstep
-//! throughput and the idle I/O peers' CPU, as one table of ratios against the anchors.
+//! throughput, the 10 kHz loop with the lab console open against it closed, and the idle
+//! I/O peers' CPU, as one table of ratios against the anchors.
 //!
 //! Each loop runs as users run it: `hil-daemon --once` and `hil-plant-sim` (or `hil-daq`
 //! with the board emulator) as separate processes with their shipped configurations.
@@ -194,7 +195,11 @@ fn program(name: &str, sub: &str) -> Result<Command> {
     }
     let sibling = dir.join(name);
     if sibling.is_file() {
-        return Ok(Command::new(sibling));
+        let mut c = Command::new(sibling);
+        if name == "hil" {
+            c.arg(sub);
+        }
+        return Ok(c);
     }
     let hil = dir.join("hil");
     if hil.is_file() {
@@ -614,6 +619,229 @@ progress_s = 0.0
         let c1 = peer_proc.cpu_s().context("reading the peer's CPU time")?;
         Ok(100.0 * (c1 - c0) / t0.elapsed().as_secs_f64())
     }
+
+    /// The 10 kHz loop with the lab console open on it, against the same loop with it
+    /// closed, both on a service daemon fed by `hil run`: the console and its page share
+    /// the non-real-time core with the peer, and must not reach the loop.
+    fn console_rows(&mut self) -> Result<()> {
+        let secs = self.secs(30.0);
+        let exp = |name: &str| timing_experiment(name, 10_000.0, secs);
+        eprintln!("hil-jitter bench: 10 kHz for {secs} s as a service, console closed then open");
+        let (closed, _) = self.service_run("console-closed", &exp("console-closed"), false)?;
+        let (open, bytes) = self.service_run("console-open", &exp("console-open"), true)?;
+        let lost =
+            |s: &Value| format!("{} missed, {} overruns", s["missed_samples"], s["overruns"]);
+        let note = format!(
+            "{secs} s each; console closed: {}; open: {}, its page received {:.1} MB",
+            lost(&closed),
+            lost(&open),
+            bytes.unwrap_or(0) as f64 / 1e6
+        );
+        for (metric, words) in [("wake_latency", "wake-up"), ("exchange", "exchange")] {
+            let c = pct(&closed, metric).unwrap_or_default();
+            let o = pct(&open, metric).unwrap_or_default();
+            self.row(ratio_row(
+                &format!("10 kHz {words} p99, console open"),
+                us(o.p99),
+                "µs",
+                Some(("console closed", us(c.p99))),
+                Some(("≤ 1.1× closed", 1.1)),
+                &note,
+            ));
+        }
+        Ok(())
+    }
+
+    /// One run of `experiment` on a daemon started as a service (as systemd starts it) and
+    /// submitted with `hil run --json`, with or without the lab console watching it; returns
+    /// the summary and, with the console, the bytes its page's WebSocket received.
+    fn service_run(
+        &mut self,
+        label: &str,
+        experiment: &str,
+        with_console: bool,
+    ) -> Result<(Value, Option<u64>)> {
+        let dir = self.dir(label)?;
+        let rig = self.rig();
+        let _sim = self.start_sim(&rig, &dir)?;
+        let cfg = self.daemon_config(&rig, &dir)?;
+        let mut d = program("hil-daemon", "daemon")?;
+        d.arg("--config").arg(&cfg);
+        let _daemon = Proc::spawn(d, "hil-daemon", &dir.join("daemon.log"))?;
+        wait_for_daemon(&rig, &dir)?;
+        let console = if with_console {
+            Some(ConsoleLoad::start(&rig, &dir, self.opts.cpu)?)
+        } else {
+            None
+        };
+        let exp = dir.join("experiment.toml");
+        std::fs::write(&exp, experiment)?;
+        let mut run = program("hil", "run")?;
+        let out = run
+            .arg("--rig")
+            .arg(&rig)
+            .arg(&exp)
+            .arg("--json")
+            .stdin(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("hil-run.log"))?)
+            .output()
+            .context("running hil run")?;
+        let received = console.map(ConsoleLoad::stop).transpose()?;
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let summary: Value = serde_json::from_str(stdout.trim()).with_context(|| {
+            format!(
+                "hil run gave no summary (exit {}); see {}",
+                out.status,
+                dir.join("hil-run.log").display()
+            )
+        })?;
+        std::fs::write(dir.join("summary.json"), stdout.as_bytes())?;
+        Ok((summary, received))
+    }
+}
+
+/// Waits until the rig's daemon answers `hil status`.
+fn wait_for_daemon(rig: &str, dir: &Path) -> Result<()> {
+    let until = Instant::now() + Duration::from_secs(15);
+    loop {
+        let ok = program("hil", "status")?
+            .arg("--rig")
+            .arg(rig)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if ok {
+            return Ok(());
+        }
+        if Instant::now() >= until {
+            bail!(
+                "the daemon of rig {rig} did not answer within 15 s; see {}",
+                dir.join("daemon.log").display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `hil console` with one page open on it: a WebSocket client that reads everything the
+/// console sends (scope chunks, state, timing), as a browser on a lab member's machine
+/// would. Its rendering costs nothing on the rig; the console's own work does.
+struct ConsoleLoad {
+    _console: Proc,
+    stop: std::sync::Arc<AtomicBool>,
+    reader: std::thread::JoinHandle<std::io::Result<u64>>,
+}
+
+impl ConsoleLoad {
+    fn start(rig: &str, dir: &Path, rt_cpu: usize) -> Result<Self> {
+        let log = dir.join("console.log");
+        let mut c = program("hil", "console")?;
+        c.arg("--rig")
+            .arg(rig)
+            .arg("--port")
+            .arg("0")
+            .arg("--rt-cpu")
+            .arg(rt_cpu.to_string())
+            .arg("--runs")
+            .arg(dir.join("runs"));
+        let console = Proc::spawn(c, "hil console", &log)?;
+        let until = Instant::now() + Duration::from_secs(15);
+        let addr = loop {
+            let text = std::fs::read_to_string(&log).unwrap_or_default();
+            if let Some(a) = text
+                .lines()
+                .find_map(|l| l.split("http://").nth(1))
+                .and_then(|rest| rest.split('/').next())
+            {
+                break a.to_owned();
+            }
+            if Instant::now() >= until {
+                bail!(
+                    "hil console printed no address within 15 s; see {}",
+                    log.display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        let mut sock = std::net::TcpStream::connect(&addr)
+            .with_context(|| format!("connecting to the console at {addr}"))?;
+        ws_handshake(&mut sock, &addr)?;
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let reader = std::thread::Builder::new()
+            .name("console-page".into())
+            .spawn(move || read_until(sock, &flag))?;
+        Ok(Self {
+            _console: console,
+            stop,
+            reader,
+        })
+    }
+
+    /// Closes the page and the console; the bytes the page received.
+    fn stop(self) -> Result<u64> {
+        self.stop.store(true, Ordering::Relaxed);
+        let n = self
+            .reader
+            .join()
+            .map_err(|_| anyhow::anyhow!("the console page's reader panicked"))?
+            .context("reading the console's WebSocket")?;
+        if n == 0 {
+            bail!("the console sent its page nothing during the run");
+        }
+        Ok(n)
+    }
+}
+
+/// The opening handshake of RFC 6455 as a browser sends it; the answer must be 101.
+fn ws_handshake(sock: &mut std::net::TcpStream, host: &str) -> Result<()> {
+    use std::io::{Read, Write};
+    write!(
+        sock,
+        "GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n"
+    )?;
+    sock.set_read_timeout(Some(Duration::from_secs(5)))?;
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") {
+        if sock.read(&mut byte)? == 0 || head.len() > 4096 {
+            bail!("the console closed the WebSocket handshake");
+        }
+        head.push(byte[0]);
+    }
+    let status = String::from_utf8_lossy(&head);
+    if !status.starts_with("HTTP/1.1 101") {
+        bail!(
+            "the console refused the WebSocket: {}",
+            status.lines().next().unwrap_or("")
+        );
+    }
+    Ok(())
+}
+
+/// Reads and discards until `stop`; the byte count. Server frames are unmasked and the
+/// console sends no pings, so nothing needs an answer.
+fn read_until(mut sock: std::net::TcpStream, stop: &AtomicBool) -> std::io::Result<u64> {
+    use std::io::Read;
+    sock.set_read_timeout(Some(Duration::from_millis(200)))?;
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut n = 0u64;
+    while !stop.load(Ordering::Relaxed) {
+        match sock.read(&mut buf) {
+            Ok(0) => break,
+            Ok(k) => n += k as u64,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
 }
 
 fn hil_plant_sim_default() -> String {
@@ -817,6 +1045,7 @@ pub fn run(opts: &BenchOptions, stop: &'static AtomicBool) -> Result<BenchReport
             ),
         ));
     }
+    b.console_rows()?;
     for freq in [10.0, 100.0] {
         let rt = b.papers_loop(freq, "realtime")?;
         let ls = b.papers_loop(freq, "lockstep")?;
