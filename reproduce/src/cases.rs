@@ -18,6 +18,18 @@ pub struct Row {
     pub ours: f64,
     /// How to read the comparison.
     pub note: String,
+    /// Whether the paper gives a value or an upper bound.
+    pub stated: Stated,
+}
+
+/// How a paper states a number.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stated {
+    /// A value ours should be near: compared as a ratio.
+    Value,
+    /// An upper bound ("settles in < 3 ms"): ours is below it or not, and a ratio would
+    /// read as a miss when it is met.
+    Below,
 }
 
 impl Row {
@@ -51,6 +63,8 @@ pub struct Quantity {
     pub paper: f64,
     /// How to read it.
     pub note: String,
+    /// A value or an upper bound.
+    pub stated: Stated,
 }
 
 /// One run: an experiment file and the simulator configuration it runs against.
@@ -172,6 +186,7 @@ fn table_3_1(quick: bool) -> Vec<Case> {
                     metric: Metric::MaxAbsError,
                     paper,
                     note: "full-width thresholds, 200 kHz".into(),
+                    stated: Stated::Value,
                 }],
                 plot: f == 50.0,
                 unit: "µm",
@@ -232,6 +247,7 @@ fn table_5_1(quick: bool) -> Vec<Case> {
                     metric: Metric::MaxAbsError,
                     paper: col.printed(i),
                     note: note.into(),
+                    stated: Stated::Value,
                 }],
                 plot: f == 100.0,
                 unit: "µm",
@@ -256,6 +272,7 @@ fn table_5_1(quick: bool) -> Vec<Case> {
                     metric: Metric::MaxAbsError,
                     paper: Column::Pi.printed(i),
                     note: "full-width thresholds (Table 3.1's reading): 19–33 % high".into(),
+                    stated: Stated::Value,
                 }],
                 plot: false,
                 unit: "µm",
@@ -279,6 +296,7 @@ fn chen(_quick: bool) -> Vec<Case> {
                 metric: Metric::PeakAbsURun,
                 paper: 90.0,
                 note: "claimed < 90 V; 1 MHz (89.5 V; 90.7 V at 200 kHz)".into(),
+                stated: Stated::Below,
             },
             Quantity {
                 label: "settling into 1 % (s)",
@@ -289,6 +307,7 @@ fn chen(_quick: bool) -> Vec<Case> {
                 } else {
                     "claimed < 3 ms; ours is the last exit from the band: at 1.014 % it leaves it every period".into()
                 },
+                stated: Stated::Below,
             },
         ];
         quantities.insert(
@@ -302,6 +321,7 @@ fn chen(_quick: bool) -> Vec<Case> {
                 } else {
                     "claimed within 1 %; Fig. 7 puts 1/ε = 3000 at ~33.6 Hz".into()
                 },
+                stated: if cosine { Stated::Value } else { Stated::Below },
             },
         );
         Case {
@@ -337,6 +357,7 @@ fn bounds() -> Vec<Row> {
         paper,
         ours,
         note: note.into(),
+        stated: Stated::Value,
     };
     vec![
         row(
@@ -394,6 +415,7 @@ fn hwang_table_1() -> Vec<Row> {
         paper,
         ours,
         note,
+        stated: Stated::Value,
     };
     match crate::hwang::table::table_1() {
         Ok(rows) => rows

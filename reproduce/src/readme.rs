@@ -543,6 +543,7 @@ mod tests {
             paper,
             ours,
             note: String::new(),
+            stated: crate::cases::Stated::Value,
         }
     }
 

@@ -18,9 +18,10 @@ use hil_daemon::experiment::Experiment;
 use hil_exchange::Loopback;
 use hil_plant_sim::{SimConfig, Simulator};
 
-use crate::cases::{sections, Case, Metric, Row, SectionKind};
+use crate::cases::{sections, Case, Metric, Row, SectionKind, Stated};
 use crate::trace::Trace;
 use crate::ReproduceError;
+use hil_recorder::StartTime;
 
 type Result<T> = std::result::Result<T, ReproduceError>;
 
@@ -86,7 +87,17 @@ pub fn reproduce(out: &Path, only: Option<&str>, quick: bool) -> Result<Report> 
         Ok(())
     })?;
     let md = out.join("reproduce.md");
-    write(&md, markdown(&rows))?;
+    let mut command = format!("hil reproduce --out {}", out.display());
+    if let Some(name) = only {
+        let _ = write!(command, " --only {name}");
+    }
+    if quick {
+        command.push_str(" --quick");
+    }
+    write(
+        &md,
+        header(&command, &StartTime::now().iso8601()) + &markdown(&rows),
+    )?;
     let csv = out.join("reproduce.csv");
     write(&csv, csv_text(&rows))?;
     files.insert(0, csv);
@@ -125,6 +136,7 @@ pub fn run_sections(
                             paper: q.paper,
                             ours: value(q.metric, &outcome),
                             note: q.note.clone(),
+                            stated: q.stated,
                         });
                     }
                     eprintln!(
@@ -192,10 +204,38 @@ fn cell(s: &str) -> String {
     s.replace('|', "\\|")
 }
 
+/// The title and the line that says what made the table, when, with which version.
+pub fn header(command: &str, utc: &str) -> String {
+    format!(
+        "# Reproducing the papers\n\npiezo-hil {}, {utc}: `{command}`\n\n\
+         A ratio is ours ÷ the paper's. Where the paper states an upper bound (`< 90`), the \
+         last column says whether ours is below it.\n\n",
+        env!("CARGO_PKG_VERSION")
+    )
+}
+
+/// The paper's number as it states it.
+fn paper_cell(r: &Row) -> String {
+    match r.stated {
+        Stated::Value => num(r.paper),
+        Stated::Below => format!("< {}", num(r.paper)),
+    }
+}
+
+/// Ours against the paper: a ratio for a value, met or not for a bound.
+fn verdict_cell(r: &Row) -> String {
+    match r.stated {
+        Stated::Value => num(r.ratio()),
+        Stated::Below if r.ours.is_nan() => "— (not reached)".into(),
+        Stated::Below if r.ours < r.paper => "✓ below".into(),
+        Stated::Below => "✗ not below".into(),
+    }
+}
+
 /// The Markdown table.
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| experiment | quantity | paper | ours | ratio | note |\n|---|---|---:|---:|---:|---|\n",
+        "| experiment | quantity | paper | ours | ratio or bound met | note |\n|---|---|---:|---:|---:|---|\n",
     );
     for r in rows {
         let _ = writeln!(
@@ -203,9 +243,9 @@ pub fn markdown(rows: &[Row]) -> String {
             "| {} | {} | {} | {} | {} | {} |",
             cell(&r.experiment),
             cell(&r.quantity),
-            num(r.paper),
+            paper_cell(r),
             num(r.ours),
-            num(r.ratio()),
+            verdict_cell(r),
             cell(&r.note)
         );
     }
@@ -222,13 +262,17 @@ fn csv_field(s: &str) -> String {
 
 /// The same rows as CSV.
 pub fn csv_text(rows: &[Row]) -> String {
-    let mut s = String::from("experiment,quantity,paper,ours,ratio,note\n");
+    let mut s = String::from("experiment,quantity,stated,paper,ours,ratio,note\n");
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{}",
             csv_field(&r.experiment),
             csv_field(&r.quantity),
+            match r.stated {
+                Stated::Value => "value",
+                Stated::Below => "upper-bound",
+            },
             r.paper,
             r.ours,
             r.ratio(),
@@ -236,4 +280,62 @@ pub fn csv_text(rows: &[Row]) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(stated: Stated, paper: f64, ours: f64) -> Row {
+        Row {
+            experiment: "Chen 34 Hz sine".into(),
+            quantity: "peak |u| (V)".into(),
+            paper,
+            ours,
+            note: String::new(),
+            stated,
+        }
+    }
+
+    #[test]
+    fn an_upper_bound_reads_as_met_or_not_never_as_a_ratio() {
+        let md = markdown(&[
+            row(Stated::Below, 90.0, 5.12),
+            row(Stated::Below, 90.0, 90.7),
+            row(Stated::Below, 0.003, f64::NAN),
+            row(Stated::Value, 0.8, 0.84),
+        ]);
+        let lines: Vec<&str> = md.lines().skip(2).collect();
+        assert!(
+            lines[0].contains("| < 90.0000 | 5.1200 | ✓ below |"),
+            "{}",
+            lines[0]
+        );
+        assert!(
+            lines[1].contains("| 90.7000 | ✗ not below |"),
+            "{}",
+            lines[1]
+        );
+        assert!(lines[2].contains("— (not reached)"), "{}", lines[2]);
+        assert!(
+            lines[3].contains("| 0.8000 | 0.8400 | 1.0500 |"),
+            "{}",
+            lines[3]
+        );
+        assert!(!md.contains("0.0569"), "no ratio for a bound: {md}");
+        let csv = csv_text(&[row(Stated::Below, 90.0, 5.12)]);
+        assert!(
+            csv.lines().nth(1).unwrap().contains(",upper-bound,90,"),
+            "{csv}"
+        );
+    }
+
+    #[test]
+    fn the_header_names_version_date_and_command() {
+        let h = header("hil reproduce --out r --quick", "2026-12-19T20:00:00.000Z");
+        assert!(h.starts_with("# Reproducing the papers\n"), "{h}");
+        assert!(h.contains(env!("CARGO_PKG_VERSION")), "{h}");
+        assert!(h.contains("2026-12-19T20:00:00.000Z"), "{h}");
+        assert!(h.contains("`hil reproduce --out r --quick`"), "{h}");
+    }
 }

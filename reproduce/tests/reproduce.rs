@@ -25,6 +25,14 @@ fn reduced_reproduce_writes_the_table_and_matches_table_3_1() {
         );
     }
     let md = std::fs::read_to_string(dir.join("reproduce.md")).unwrap();
+    assert!(md.starts_with("# Reproducing the papers\n"), "{md}");
+    assert!(
+        md.contains(&format!(
+            "`hil reproduce --out {} --only table-3-1 --quick`",
+            dir.display()
+        )),
+        "{md}"
+    );
     assert!(
         md.contains("| Table 3.1 @ 50 Hz | max \\|e\\| (µm) | 0.3900 |"),
         "{md}"
