@@ -115,8 +115,9 @@ enum Cmd {
     },
     /// The whole benchmark in one run: cyclictest and a raw iceoryx2 round trip as
     /// anchors, the daemon's loop against the simulator at 10, 20, 50 and 100 kHz, the
-    /// papers' loop in real time against lockstep, lockstep throughput and idle I/O peers;
-    /// one table of ratios, JSON and plots.
+    /// papers' loop in real time against lockstep, the 10 kHz loop with `hil console` open
+    /// against it closed, lockstep throughput and idle I/O peers; one table of ratios, JSON
+    /// and plots.
     Bench {
         /// Directory for everything it writes (default: bench-<UTC time>).
         #[arg(long, short)]
@@ -457,7 +458,12 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
             let stop = hil_rt::shutdown::install()?;
             let out = output_dir
                 .unwrap_or_else(|| PathBuf::from(format!("bench-{}", crate::bench::utc_stamp())));
-            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            // Each argument by its last path component: the record names the command,
+            // not the directories of the machine it ran on.
+            let command = std::env::args()
+                .map(|a| a.rsplit('/').next().unwrap_or(&a).to_owned())
+                .collect::<Vec<_>>()
+                .join(" ");
             let report = crate::bench::run(
                 &crate::bench::BenchOptions {
                     out: out.clone(),
@@ -468,7 +474,7 @@ fn dispatch(cmd: Cmd) -> Result<i32> {
                     unthrottle: !keep_throttling,
                     cyclictest,
                     readme,
-                    command: command.rsplit('/').next().unwrap_or(&command).to_owned(),
+                    command,
                 },
                 stop,
             )?;
