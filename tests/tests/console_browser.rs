@@ -366,33 +366,10 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
             .replace("frequency = 10.0", "frequency = -10.0"),
     )
     .unwrap();
-    let file = c.find(Locator::Id("exp-file")).await.unwrap();
-    file.send_keys(&good.display().to_string()).await.unwrap();
-    let msg = until(
-        c,
-        "(m => m.textContent.startsWith('picked: ok') && m.textContent)(document.getElementById('control-msg'))",
-        Duration::from_secs(20),
-    )
-    .await;
-    assert_eq!(
-        js(c, "document.getElementById('control-msg').className").await,
-        "ok",
-        "{msg}"
-    );
-    file.clear().await.unwrap();
-    file.send_keys(&bad.display().to_string()).await.unwrap();
-    let msg = until(
-        c,
-        "(m => m.textContent.includes('picked-bad.toml') && m.textContent)(document.getElementById('control-msg'))",
-        Duration::from_secs(20),
-    )
-    .await;
-    let text = msg.as_str().unwrap();
-    assert_eq!(
-        js(c, "document.getElementById('control-msg').className").await,
-        "bad",
-        "{msg}"
-    );
+    let (text, class) = pick(c, &good, "picked: ok").await;
+    assert_eq!(class, "ok", "{text}");
+    let (text, class) = pick(c, &bad, "picked-bad.toml").await;
+    assert_eq!(class, "bad", "{text}");
     assert!(
         text.contains("reference.frequency") && text.contains("got -10"),
         "the refusal names the key and the value: {text}"
@@ -407,20 +384,33 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
         .collect();
     lines.insert(3, "rate_hz = = 2000".into());
     std::fs::write(&broken, lines.join("\n")).unwrap();
-    file.clear().await.unwrap();
-    file.send_keys(&broken.display().to_string()).await.unwrap();
-    let msg = until(
-        c,
-        "(m => m.textContent.includes('picked-broken.toml') && m.textContent)(document.getElementById('control-msg'))",
-        Duration::from_secs(20),
-    )
-    .await;
-    let text = msg.as_str().unwrap();
+    let (text, class) = pick(c, &broken, "picked-broken.toml").await;
+    assert_eq!(class, "bad", "{text}");
     assert!(
         text.contains("line 4"),
         "the refusal of a file that is not TOML names its line: {text}"
     );
     println!("picked broken file: {text}");
+}
+
+/// Picks `path` in the page's file chooser, as a user would; the control message once it
+/// shows `shows`, and its class (`ok` or `bad`).
+async fn pick(c: &Client, path: &Path, shows: &str) -> (String, Value) {
+    let file = c.find(Locator::Id("exp-file")).await.unwrap();
+    if js(c, "document.getElementById('exp-file').value").await != json!("") {
+        file.clear().await.unwrap();
+    }
+    file.send_keys(&path.display().to_string()).await.unwrap();
+    let msg = until(
+        c,
+        &format!(
+            "(m => m.textContent.includes({shows:?}) && m.textContent)(document.getElementById('control-msg'))"
+        ),
+        Duration::from_secs(20),
+    )
+    .await;
+    let class = js(c, "document.getElementById('control-msg').className").await;
+    (msg.as_str().unwrap().to_owned(), class)
 }
 
 #[test]
