@@ -624,27 +624,57 @@ progress_s = 0.0
     /// closed, both on a service daemon fed by `hil run`: the console and its page share
     /// the non-real-time core with the peer, and must not reach the loop.
     fn console_rows(&mut self) -> Result<()> {
-        let secs = self.secs(30.0);
-        let exp = |name: &str| timing_experiment(name, 10_000.0, secs);
-        eprintln!("hil-jitter bench: 10 kHz for {secs} s as a service, console closed then open");
-        let (closed, _) = self.service_run("console-closed", &exp("console-closed"), false)?;
-        let (open, bytes) = self.service_run("console-open", &exp("console-open"), true)?;
-        let lost =
-            |s: &Value| format!("{} missed, {} overruns", s["missed_samples"], s["overruns"]);
+        // Closed and open alternate, twice: a drift of the machine over the minute (the
+        // host, a neighbour) then weighs on both sides alike.
+        const ROUNDS: usize = 2;
+        let secs = self.secs(15.0);
+        eprintln!(
+            "hil-jitter bench: 10 kHz for {secs} s as a service, console closed then open, {ROUNDS} times"
+        );
+        let (mut closed, mut open, mut bytes) = (Vec::new(), Vec::new(), 0u64);
+        for round in 1..=ROUNDS {
+            for with_console in [false, true] {
+                let label = format!(
+                    "console-{}-{round}",
+                    if with_console { "open" } else { "closed" }
+                );
+                let exp = timing_experiment(&label, 10_000.0, secs);
+                let (s, got) = self.service_run(&label, &exp, with_console)?;
+                bytes += got.unwrap_or(0);
+                if with_console { &mut open } else { &mut closed }.push(s);
+            }
+        }
+        let lost = |runs: &[Value]| {
+            let sum = |key: &str| {
+                runs.iter()
+                    .map(|s| s[key].as_u64().unwrap_or(0))
+                    .sum::<u64>()
+            };
+            format!(
+                "{} missed, {} overruns",
+                sum("missed_samples"),
+                sum("overruns")
+            )
+        };
         let note = format!(
-            "{secs} s each; console closed: {}; open: {}, its page received {:.1} MB",
+            "{ROUNDS} × {secs} s each, alternating; console closed: {}; open: {}, its page received {:.1} MB",
             lost(&closed),
             lost(&open),
-            bytes.unwrap_or(0) as f64 / 1e6
+            bytes as f64 / 1e6
         );
+        // The mean of the runs' p99s on each side.
+        let p99 = |runs: &[Value], metric: &str| {
+            runs.iter()
+                .map(|s| us(pct(s, metric).unwrap_or_default().p99))
+                .sum::<f64>()
+                / runs.len() as f64
+        };
         for (metric, words) in [("wake_latency", "wake-up"), ("exchange", "exchange")] {
-            let c = pct(&closed, metric).unwrap_or_default();
-            let o = pct(&open, metric).unwrap_or_default();
             self.row(ratio_row(
                 &format!("10 kHz {words} p99, console open"),
-                us(o.p99),
+                p99(&open, metric),
                 "µs",
-                Some(("console closed", us(c.p99))),
+                Some(("console closed", p99(&closed, metric))),
                 Some(("≤ 1.1× closed", 1.1)),
                 &note,
             ));
