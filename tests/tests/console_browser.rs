@@ -123,8 +123,12 @@ impl Lab {
         }
     }
 
+    fn profile(&self) -> PathBuf {
+        self.dir.join("chromium-profile")
+    }
+
     async fn browser(&self) -> Client {
-        let profile = self.dir.join("chromium-profile");
+        let profile = self.profile();
         std::fs::create_dir_all(&profile).unwrap();
         let mut caps = serde_json::Map::new();
         caps.insert(
@@ -147,6 +151,28 @@ impl Lab {
                 Ok(c) => return c,
                 Err(e) if Instant::now() > until => panic!("chromedriver: {e}"),
                 Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+            }
+        }
+    }
+}
+
+// A test that panics never closes its session, and killing chromedriver leaves the
+// browser it started running (four such, at 80 % of a core together, slowed a later CI
+// run): every process of this lab's browser profile goes with the lab.
+impl Drop for Lab {
+    fn drop(&mut self) {
+        let mark = format!("--user-data-dir={}", self.profile().display());
+        let Ok(procs) = std::fs::read_dir("/proc") else {
+            return;
+        };
+        for p in procs.flatten() {
+            let Some(pid) = p.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else {
+                continue;
+            };
+            let cmdline = std::fs::read(p.path().join("cmdline")).unwrap_or_default();
+            if cmdline.split(|&b| b == 0).any(|arg| arg == mark.as_bytes()) {
+                // SAFETY: kill on a pid read from /proc; at worst it is gone already.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
             }
         }
     }
