@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use hil_control::bouc_wen::BimorphParams;
-use hil_reproduce::cases::{Case, Metric, Quantity};
+use hil_reproduce::cases::{Case, Metric, Quantity, Stated};
 use hil_reproduce::run::run_case;
 
 fn hil(args: &[&str]) -> Output {
@@ -87,6 +87,7 @@ fn table_3_1_case(f: f64, inverse: &str) -> Case {
             metric: Metric::MaxAbsError,
             paper: 0.0,
             note: String::new(),
+            stated: Stated::Value,
         }],
         plot: false,
         unit: "µm",
