@@ -271,14 +271,21 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
     let b = run(&rig_daq, "daq");
     let driver = chain.stop_driver();
     println!("driver: {driver}");
+    // A run that lost every sample of its window has no tracking figures (null, "not
+    // measured"): on a loaded machine the serial run can, and the comparison below
+    // allows for it, so the printout must too.
+    let um = |v: &serde_json::Value| {
+        v.as_f64()
+            .map_or("not measured".into(), |v| format!("{v:.6} µm"))
+    };
     let row = |name: &str, s: &serde_json::Value| {
         let x = &s["timing"]["exchange"];
         println!(
-            "{name:<10} exchange p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>8.1} µs | missed {} overruns {} | rms e {:.6} µm  max|e| {:.6} µm",
+            "{name:<10} exchange p50 {:>8.1} µs  p99 {:>8.1} µs  max {:>8.1} µs | missed {} overruns {} | rms e {}  max|e| {}",
             us(&x["p50"]), us(&x["p99"]), us(&x["max"]),
             s["missed_samples"], s["overruns"],
-            s["tracking"]["rms_error"].as_f64().unwrap(),
-            s["tracking"]["max_abs_error"].as_f64().unwrap()
+            um(&s["tracking"]["rms_error"]),
+            um(&s["tracking"]["max_abs_error"])
         );
     };
     row("plant-sim", &a);
