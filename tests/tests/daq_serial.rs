@@ -271,9 +271,9 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
     let b = run(&rig_daq, "daq");
     let driver = chain.stop_driver();
     println!("driver: {driver}");
-    // A run that lost every sample of its window has no tracking figures (null, "not
-    // measured"): on a loaded machine the serial run can, and the comparison below
-    // allows for it, so the printout must too.
+    // A run can come back without tracking figures (null: "not measured"), as the serial
+    // run did on a loaded machine; the comparison below allows for lost samples, so the
+    // printout must too.
     let um = |v: &serde_json::Value| {
         v.as_f64()
             .map_or("not measured".into(), |v| format!("{v:.6} µm"))
