@@ -421,8 +421,14 @@ impl DaemonOnce {
     }
 
     /// Waits for the end (at most `limit`, then SIGKILL); returns the exit code and the
-    /// JSON summary (Null if none was printed).
+    /// JSON summary (Null if none was printed). The results directory goes with `self`.
     pub fn wait(mut self, limit: Duration) -> (i32, serde_json::Value, String) {
+        self.wait_keeping(limit)
+    }
+
+    /// As [`DaemonOnce::wait`], keeping the results directory (the summary's
+    /// `output_dir`) until `self` is dropped, for a test that reads the run's files.
+    pub fn wait_keeping(&mut self, limit: Duration) -> (i32, serde_json::Value, String) {
         let mut child = self.child.take().expect("started");
         let until = Instant::now() + limit;
         while child.try_wait().ok().flatten().is_none() {

@@ -243,17 +243,22 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
         10.0,
         "peer_lost_after = 1000\nreply_timeout_fraction = 0.8",
     );
+    // Each run's summary, and its manifest, read before the daemon's results go.
     let run = |rig: &str, tag: &str| {
-        let (code, s, err) =
-            DaemonOnce::start(rig, tag, &text, fifo).wait(Duration::from_secs(120));
+        let mut daemon = DaemonOnce::start(rig, tag, &text, fifo);
+        let (code, s, err) = daemon.wait_keeping(Duration::from_secs(120));
         assert_eq!(code, 0, "{tag}: {s}\n{err}");
         assert_eq!(s["end"]["reason"], "completed", "{tag}: {s}");
-        s
+        let dir = std::path::PathBuf::from(s["output_dir"].as_str().unwrap());
+        let manifest: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap())
+                .unwrap();
+        (s, manifest)
     };
     let rig_sim = rig("rt-sim");
     let sim = SimProcess::start_with(&rig_sim, &sim_config(&rig_sim), prio);
     std::thread::sleep(Duration::from_millis(500));
-    let a = run(&rig_sim, "sim");
+    let (a, manifest_a) = run(&rig_sim, "sim");
     drop(sim);
     let rig_daq = rig("rt-daq");
     let mut chain = DaqChain::start(
@@ -268,7 +273,7 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
         false,
     );
     std::thread::sleep(Duration::from_millis(500));
-    let b = run(&rig_daq, "daq");
+    let (b, manifest_b) = run(&rig_daq, "daq");
     let driver = chain.stop_driver();
     println!("driver: {driver}");
     // A run can come back without tracking figures (null: "not measured"), as the serial
@@ -303,11 +308,7 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
     );
     // Each run's manifest keeps what its I/O process announced at BEGIN: the DAQ's
     // channels with their scaling and calibration, the simulator's plant.
-    let manifest = |s: &serde_json::Value| -> serde_json::Value {
-        let dir = std::path::PathBuf::from(s["output_dir"].as_str().unwrap());
-        serde_json::from_str(&std::fs::read_to_string(dir.join("manifest.json")).unwrap()).unwrap()
-    };
-    let daq = &manifest(&b)["io_config"];
+    let daq = &manifest_b["io_config"];
     assert!(
         daq["source"].as_str().unwrap().starts_with("hil-daq"),
         "{daq}"
@@ -321,7 +322,7 @@ fn realtime_1khz_for_10s_through_the_serial_chain_tracks_like_plant_sim() {
     assert_eq!(set["input"][0]["name"], "stage_y", "{daq}");
     assert_eq!(set["output"][0]["volts_per_unit"], 1.0, "{daq}");
     assert_eq!(set["output"][0]["max"], 10.0, "{daq}");
-    let sim = &manifest(&a)["io_config"];
+    let sim = &manifest_a["io_config"];
     assert!(
         sim["source"].as_str().unwrap().starts_with("hil-plant-sim"),
         "{sim}"
