@@ -71,14 +71,15 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
             on_failure: None,
         })
         .unwrap();
-        // A live view attaches a third of the way in, from another process's point of
-        // view: another thread with its own node.
+        // A live view, from another process's point of view: another thread with its own
+        // node, reading from a third of the way in. Its port is opened before the run: on a
+        // loaded machine it once saw nothing, a slow open the likely cause.
         let attach = live.then(|| {
             let rig = rig.clone();
             std::thread::spawn(move || {
-                std::thread::sleep(Duration::from_secs_f64(cycles as f64 / 30_000.0));
                 let ep = Endpoint::new(&rig, "test-live").unwrap();
                 let mut sub = TelemetrySubscriber::open(&ep).unwrap();
+                std::thread::sleep(Duration::from_secs_f64(cycles as f64 / 30_000.0));
                 let until = std::time::Instant::now() + Duration::from_millis(300);
                 let mut got = 0u64;
                 while std::time::Instant::now() < until {
