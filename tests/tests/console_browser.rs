@@ -178,6 +178,16 @@ impl Drop for Lab {
     }
 }
 
+/// Clicks the element with `id`, as a user would.
+async fn click(c: &Client, id: &str) {
+    c.find(Locator::Id(id))
+        .await
+        .unwrap()
+        .click()
+        .await
+        .unwrap();
+}
+
 async fn js(c: &Client, expr: &str) -> Value {
     c.execute(&format!("return {expr};"), vec![]).await.unwrap()
 }
@@ -262,12 +272,7 @@ async fn start_from_page(c: &Client, tag: &str) {
         msg.as_str().unwrap().contains(": ok —"),
         "check of the picked file: {msg}"
     );
-    c.find(Locator::Id("start"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(c, "start").await;
     until(c, "window.hilConsole.state.state == 'running' && window.hilConsole.state.telemetry.records > 0", Duration::from_secs(30)).await;
 }
 
@@ -277,12 +282,7 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
     // Triggered, each redraw starts on an upward crossing of the 10 Hz reference's
     // mid-level, so successive views start a whole number of periods apart.
     const PERIOD: f64 = 0.1;
-    c.find(Locator::Id("trigger"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(c, "trigger").await;
     let mut starts = Vec::new();
     for _ in 0..5 {
         let d = js(c, "window.hilConsole.draws").await.as_u64().unwrap();
@@ -316,12 +316,7 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
         starts.last() > starts.first(),
         "the triggered view never moved on: {starts:?}"
     );
-    c.find(Locator::Id("trigger"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(c, "trigger").await;
 
     // A drag across the top plot zooms into it and pauses the scope; Reset zoom resumes.
     let over = c.find(Locator::Css("#plot-ry .u-over")).await.unwrap();
@@ -364,12 +359,7 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
         d,
         "the scope kept drawing while zoomed"
     );
-    c.find(Locator::Id("unzoom"))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    click(c, "unzoom").await;
     until(
         c,
         &format!("!window.hilConsole.isZoomed() && window.hilConsole.draws > {d}"),
@@ -487,12 +477,7 @@ fn the_page_watches_starts_and_stops_a_realtime_run() {
             .send_keys("-1")
             .await
             .unwrap();
-        c.find(Locator::Id("tune-set"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        click(&c, "tune-set").await;
         let refusal = until(
             &c,
             "document.getElementById('tune-msg').textContent",
@@ -524,12 +509,7 @@ fn the_page_watches_starts_and_stops_a_realtime_run() {
         std::fs::write(&shot, &png).unwrap();
         println!("screenshot: {}", shot.display());
 
-        c.find(Locator::Id("stop"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        click(&c, "stop").await;
         let end = until(
             &c,
             "document.getElementById('st-end').textContent",
@@ -620,12 +600,7 @@ fn a_parameter_changed_from_the_page_is_in_the_recording() {
         )
         .await;
         let state = js(&c, "window.hilConsole.state").await;
-        c.find(Locator::Id("stop"))
-            .await
-            .unwrap()
-            .click()
-            .await
-            .unwrap();
+        click(&c, "stop").await;
         until(&c, "window.hilConsole.state.end", Duration::from_secs(30)).await;
         c.close().await.unwrap();
         Some((run_dir(&lab, &state), state["changes"][0].clone()))
