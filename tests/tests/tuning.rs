@@ -11,10 +11,16 @@ use shm_schema::TELEMETRY_RETUNED;
 
 use hil_tests::*;
 
-/// Lockstep at 50 kHz (where Table 3.1's kp = 3 is stable) for 500 000 cycles: long
-/// enough in wall time for `hil set` to arrive while it runs.
+/// Lockstep at 50 kHz (where Table 3.1's kp = 3 is stable) for 1 000 000 cycles: long
+/// enough in wall time for `hil set` to arrive while it runs, even on a host that steps
+/// the loop at half a million cycles a second.
+const CYCLES: u64 = 1_000_000;
+/// Where the scheduled kp change lands: late enough that the run cannot have passed it
+/// when the commands before it are done, and far from the immediate change.
+const KP_AT: u64 = 800_000;
+
 fn experiment(name: &str) -> String {
-    PiFfSine::new(name, "lockstep", 50_000.0, 10.0)
+    PiFfSine::new(name, "lockstep", 50_000.0, CYCLES as f64 / 50_000.0)
         .kp(3.0)
         .frequency(10.0)
         .text()
@@ -82,6 +88,9 @@ fn hil_set_changes_a_running_loop_at_one_cycle_bumplessly_and_the_run_replays_fr
         std::thread::sleep(Duration::from_millis(10));
     }
 
+    // The immediate change first, while the run is surely young; the scheduled one last.
+    let out = daemon.hil(&["set", "reference.amplitude", "20"]);
+    assert!(out.status.success(), "{}", text(&out));
     let list = daemon.hil(&["set"]);
     assert!(list.status.success(), "{}", text(&list));
     assert!(text(&list).contains("kp"), "{}", text(&list));
@@ -97,30 +106,28 @@ fn hil_set_changes_a_running_loop_at_one_cycle_bumplessly_and_the_run_replays_fr
         "{}",
         text(&refused)
     );
-    let out = daemon.hil(&["set", "kp", "2", "--at-cycle", "400000"]);
+    let at = KP_AT.to_string();
+    let out = daemon.hil(&["set", "kp", "2", "--at-cycle", &at]);
     assert!(out.status.success(), "{}", text(&out));
     assert!(
-        text(&out).contains("kp: 3 -> 2 at cycle 400000"),
+        text(&out).contains(&format!("kp: 3 -> 2 at cycle {KP_AT}")),
         "{}",
         text(&out)
     );
-    let out = daemon.hil(&["set", "reference.amplitude", "20"]);
-    assert!(out.status.success(), "{}", text(&out));
 
     let live = summary_of(run);
     assert_eq!(live["end"]["reason"], "completed", "{live}");
     let changes = live["changes"].as_array().unwrap().clone();
     assert_eq!(changes.len(), 2, "{live}");
-    let (amp, kp) = (&changes[0], &changes[1]);
-    assert_eq!(kp["name"], "kp");
+    let named = |n: &str| changes.iter().find(|c| c["name"] == n).unwrap().clone();
+    let (amp, kp) = (named("reference.amplitude"), named("kp"));
     assert_eq!(
         (kp["k"].as_u64(), kp["old"].as_f64()),
-        (Some(400_000), Some(3.0))
+        (Some(KP_AT), Some(3.0))
     );
     assert!(kp["who"].as_str().unwrap().starts_with("hil set"), "{kp}");
-    assert_eq!(amp["name"], "reference.amplitude");
     let k_amp = amp["k"].as_u64().unwrap();
-    assert!(k_amp < 400_000, "{amp}");
+    assert!(k_amp < KP_AT, "{amp}");
 
     let recs = records(&live);
     let flagged: Vec<u64> = recs
@@ -128,10 +135,10 @@ fn hil_set_changes_a_running_loop_at_one_cycle_bumplessly_and_the_run_replays_fr
         .filter(|r| r.flags & TELEMETRY_RETUNED != 0)
         .map(|r| r.seq)
         .collect();
-    assert_eq!(flagged, [k_amp, 400_000]);
+    assert_eq!(flagged, [k_amp, KP_AT]);
     // Bumpless: the step of u across the kp change is no larger than the largest step of
     // the cycles before it.
-    let at = recs.iter().position(|r| r.seq == 400_000).unwrap();
+    let at = recs.iter().position(|r| r.seq == KP_AT).unwrap();
     let du = |i: usize| (recs[i].u - recs[i - 1].u).abs();
     let before = (at - 2_000..at).map(du).fold(0.0, f64::max);
     assert!(
@@ -142,7 +149,9 @@ fn hil_set_changes_a_running_loop_at_one_cycle_bumplessly_and_the_run_replays_fr
 
     // The same run again from its summary's changes, as [[tuning]]: the same trace.
     let mut replay = base.replace("name = \"tuned\"", "name = \"replayed\"");
-    for c in &changes {
+    let mut in_order = changes.clone();
+    in_order.sort_by_key(|c| c["k"].as_u64());
+    for c in &in_order {
         replay.push_str(&format!(
             "\n[[tuning]]\nat_cycle = {}\nname = {}\nvalue = {}\n",
             c["k"], c["name"], c["new"]
@@ -153,7 +162,14 @@ fn hil_set_changes_a_running_loop_at_one_cycle_bumplessly_and_the_run_replays_fr
     let again = summary_of(run_json(&rig, &file));
     let again_recs = records(&again);
     assert_eq!(again["changes"].as_array().unwrap().len(), 2, "{again}");
-    assert_eq!(again["changes"][1]["who"], "experiment file");
+    assert!(
+        again["changes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["who"] == "experiment file"),
+        "{again}"
+    );
     assert_eq!(recs.len(), again_recs.len());
     let trace = |r: &hil_recorder::Record| {
         (
