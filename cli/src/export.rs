@@ -1,12 +1,15 @@
-//! `hil export RUN_DIR --format mat|csv`: a recorded run in the formats labs load it with.
-//! MATLAB's `load` and `scipy.io.loadmat` read the `.mat` (one double column per recorded
-//! signal, named as in telemetry.npy, plus the units and the manifest as text); the CSV is
-//! the recorder's own, for runs whose CSV was not written during the run.
+//! `hil export RUN_DIR --format mat|parquet|csv`: a recorded run in the formats labs load
+//! it with. MATLAB's `load` and `scipy.io.loadmat` read the `.mat` (one double column per
+//! recorded signal, named as in telemetry.npy, plus the units and the manifest as text);
+//! pyarrow, pandas, polars and DuckDB read the `.parquet` (the `.npy`'s column types, the
+//! units and the manifest as key-value metadata); the CSV is the recorder's own, for runs
+//! whose CSV was not written during the run.
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use hil_recorder::csv::CsvWriter;
 use hil_recorder::mat::{write_mat, MatValue};
+use hil_recorder::parquet::write_parquet;
 use hil_recorder::record::COLUMNS;
 use hil_recorder::{read_npy, Record, MANIFEST_FILE, NPY_FILE};
 
@@ -15,7 +18,7 @@ use hil_recorder::{read_npy, Record, MANIFEST_FILE, NPY_FILE};
 pub struct ExportArgs {
     /// The run directory (it holds telemetry.npy and manifest.json).
     pub run: PathBuf,
-    /// `mat` (MATLAB Level 5) or `csv`.
+    /// `mat` (MATLAB Level 5), `parquet` or `csv`.
     #[arg(long, default_value = "mat")]
     pub format: String,
     /// Output file (default: `telemetry.<format>` in the run directory).
@@ -107,6 +110,10 @@ pub fn export(args: ExportArgs) -> Result<i32> {
                 .and_then(|()| std::io::Write::flush(&mut w))
                 .with_context(|| format!("writing {}", out.display()))?;
         }
+        "parquet" => {
+            let units = units(&manifest).to_string();
+            write_parquet(&out, &recs, &units, &manifest_text)?;
+        }
         "csv" => {
             let mut w = CsvWriter::create(&out)?;
             for r in &recs {
@@ -114,7 +121,7 @@ pub fn export(args: ExportArgs) -> Result<i32> {
             }
             w.finish()?;
         }
-        other => bail!("--format {other:?}: give mat or csv"),
+        other => bail!("--format {other:?}: give mat, parquet or csv"),
     }
     println!(
         "{}: {} records -> {}",

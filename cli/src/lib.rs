@@ -122,7 +122,7 @@ enum Cmd {
     },
     /// Plots (PNG + SVG) and a Markdown/HTML report from recorded runs, overlaid.
     Report(report::ReportArgs),
-    /// A recorded run as a MATLAB .mat file (or CSV).
+    /// A recorded run as a MATLAB .mat or Parquet file (or CSV).
     Export(export::ExportArgs),
     /// Frequency response of a stepped-sine or broadband run: CSV and Bode plots.
     Freqresp(freqresp::FreqrespArgs),

@@ -1,5 +1,6 @@
 //! A recorded run leaves the project the ways labs take data: `hil export --format mat`
-//! loads in scipy.io.loadmat with the same values as telemetry.npy and the run's units,
+//! loads in scipy.io.loadmat and `--format parquet` in pyarrow and pandas, with the same
+//! values as telemetry.npy and the run's units,
 //! and the shipped Python reader `piezo_hil.read_run` gives a DataFrame with units and
 //! flag columns.
 use std::path::{Path, PathBuf};
@@ -68,7 +69,7 @@ fn needs(module: &str) -> bool {
 
 #[test]
 fn a_run_exports_to_mat_and_reads_into_pandas_with_units_and_flags() {
-    if !(needs("numpy") && needs("scipy") && needs("pandas")) {
+    if !(needs("numpy") && needs("scipy") && needs("pandas") && needs("pyarrow")) {
         return;
     }
     let scratch = std::env::temp_dir().join(format!("hil-export-{}", std::process::id()));
@@ -121,9 +122,47 @@ print(len(df), df.attrs["units"]["y"], int(df.missed_sample.sum()))
         ["2000", "µm", "0"],
         "{out}"
     );
+
+    // Parquet: the .npy's values and types (unsigned stays unsigned, NaN stays NaN), the
+    // units and the manifest in the file's metadata, read by pyarrow and by pandas.
+    let pq = scratch.join("run.parquet");
+    let o = hil(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        "parquet",
+        "--out",
+        pq.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = python(&format!(
+        r#"
+import json, numpy as np, pandas as pd, pyarrow.parquet as pq
+t = pq.read_table({pq:?})
+rec = np.load({npy:?})
+assert t.column_names == list(rec.dtype.names), (t.column_names, rec.dtype.names)
+for name in rec.dtype.names:
+    a = t.column(name).to_numpy()
+    assert a.dtype == rec.dtype[name].newbyteorder("="), (name, a.dtype, rec.dtype[name])
+    assert np.array_equal(a, rec[name], equal_nan=a.dtype.kind == "f"), name
+meta = t.schema.metadata
+units = json.loads(meta[b"piezo_hil.units"])
+manifest = json.loads(meta[b"piezo_hil.manifest"])
+df = pd.read_parquet({pq:?})
+print(t.num_rows, len(df), units["y"], units["u"], manifest["summary"]["experiment"])
+"#,
+        pq = pq.display().to_string(),
+        npy = dir.join("telemetry.npy").display().to_string(),
+    ));
+    assert_eq!(
+        out.split_whitespace().collect::<Vec<_>>(),
+        ["2000", "2000", "µm", "V", "export"],
+        "{out}"
+    );
+
     // A format the tool does not write is refused by name.
     let o = hil(&["export", dir.to_str().unwrap(), "--format", "xlsx"]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("give mat or csv"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("give mat, parquet or csv"));
     let _ = std::fs::remove_dir_all(&scratch);
 }

@@ -14,6 +14,8 @@ mod error;
 pub mod manifest;
 pub mod mat;
 pub mod npy;
+#[cfg(feature = "parquet")]
+pub mod parquet;
 pub mod record;
 pub mod session;
 
