@@ -74,18 +74,22 @@ if [ "$DRY" = 0 ] && [ -z "$DESTDIR" ] && [ "$(id -u)" != 0 ]; then
 fi
 
 # 1. Binaries.
-bins=(hil hil-daemon hil-plant-sim hil-jitter)
+bins=(hil hil-daemon hil-plant-sim hil-jitter hil-daq hil-daq-emulator)
 if [ "$BUILD" = 1 ]; then
-  run cargo build --release --manifest-path "$repo/Cargo.toml" \
-    -p hil-cli -p hil-daemon -p hil-plant-sim -p hil-jitter
-  # The DAQ driver's program exists once its branch provides a binary target.
-  run cargo build --release --manifest-path "$repo/Cargo.toml" -p hil-daq --bins \
-    || echo "install.sh: hil-daq has no program yet; hil-io@daq will not start until it is installed" >&2
-fi
-if [ -x "$BIN_DIR/hil-daq" ] || [ "$DRY" = 1 ]; then
-  bins+=(hil-daq)
-else
-  echo "install.sh: $BIN_DIR/hil-daq not built: io/daq will point at a missing program until it is installed" >&2
+  build=(cargo build --release --manifest-path "$repo/Cargo.toml"
+    -p hil-cli -p hil-daemon -p hil-plant-sim -p hil-jitter -p hil-daq --bins)
+  if [ "$(id -u)" = 0 ] && [ -n "${SUDO_USER:-}" ] && [ "$SUDO_USER" != root ]; then
+    # Build as the user who ran sudo: rustup puts cargo in their home, not on root's
+    # PATH, and a root-owned target/ would break their next build.
+    home="$(getent passwd "$SUDO_USER" | cut -d: -f6)"
+    run sudo -u "$SUDO_USER" -H env "PATH=$home/.cargo/bin:$PATH" "${build[@]}"
+  elif command -v cargo >/dev/null 2>&1 || [ "$DRY" = 1 ]; then
+    run "${build[@]}"
+  else
+    echo "install.sh: cargo is not on this user's PATH: build as yourself first" \
+      "(cargo build --release), then run: sudo deploy/install.sh --no-build" >&2
+    exit 1
+  fi
 fi
 for b in "${bins[@]}"; do
   if [ "$DRY" = 0 ] && [ ! -x "$BIN_DIR/$b" ]; then
@@ -168,13 +172,24 @@ for c in daemon.toml sim.toml; do
     run install -m 0644 "$here/config/$c" "$DESTDIR$CONFDIR/$c"
   fi
 done
+# The driver's configuration is the lab's to write for its card: a commented template
+# beside it (the driver's built-in default, a serial board), never daq.toml itself, so
+# hil-io@daq cannot start talking to whatever sits on /dev/ttyACM0.
+run install -m 0644 "$repo/dac-adc-driver/default-daq.toml" "$DESTDIR$CONFDIR/daq.toml.example"
+note "$CONFDIR/daq.toml.example"
 if [ ! -e "$DESTDIR$CONFDIR/daq.toml" ]; then
-  echo "install.sh: no $CONFDIR/daq.toml yet: write it for your card (hil-daq --help) before starting hil-io@daq"
+  echo "install.sh: no $CONFDIR/daq.toml yet: copy $CONFDIR/daq.toml.example and edit it for your card (docs/daq.md) before starting hil-io@daq"
 fi
 
-# 5. Documentation and the manifest uninstall.sh reads.
-run install -D -m 0644 "$repo/docs/lab-pc.md" "$DESTDIR$DOCDIR/lab-pc.md"
-note "$DOCDIR/lab-pc.md"
+# 5. Documentation, the example experiments, and the manifest uninstall.sh reads.
+for d in "$repo/README.md" "$repo"/docs/*.md; do
+  run install -D -m 0644 "$d" "$DESTDIR$DOCDIR/$(basename "$d")"
+  note "$DOCDIR/$(basename "$d")"
+done
+for e in "$repo"/examples/*.toml; do
+  run install -D -m 0644 "$e" "$DESTDIR$DOCDIR/examples/$(basename "$e")"
+  note "$DOCDIR/examples/$(basename "$e")"
+done
 note "$MANIFEST"
 if [ "$DRY" = 1 ]; then
   echo "+ write manifest $DESTDIR$MANIFEST (${#installed[@]} entries)"
@@ -196,4 +211,5 @@ Next (docs/lab-pc.md):
   systemctl enable --now hil-io@sim.service hil-daemon.service
   sudo $BINDIR/hil-rig $BINDIR/hil status
   sudo $BINDIR/hil-rig $BINDIR/hil-jitter live
+Documentation and example experiments: $DOCDIR (examples/ there).
 DONE

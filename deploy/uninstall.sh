@@ -39,7 +39,7 @@ while IFS= read -r f; do
 done < "$MANIFEST"
 for d in "${dirs[@]}"; do run rmdir --ignore-fail-on-non-empty "$d" 2>/dev/null || true; done
 run rmdir --ignore-fail-on-non-empty "$DESTDIR$PREFIX/lib/piezo-hil/io" "$DESTDIR$PREFIX/lib/piezo-hil" \
-  "$DESTDIR$PREFIX/share/doc/piezo-hil" 2>/dev/null || true
+  "$DESTDIR$PREFIX/share/doc/piezo-hil/examples" "$DESTDIR$PREFIX/share/doc/piezo-hil" 2>/dev/null || true
 if [ "$PURGE" = 1 ]; then
   run rm -rf "$DESTDIR/etc/piezo-hil" "$DESTDIR/var/lib/piezo-hil"
   if [ -z "$DESTDIR" ] && getent passwd "$RIG_USER" >/dev/null; then

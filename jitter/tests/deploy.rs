@@ -28,6 +28,7 @@ fn fake_bins(dir: &Path) -> PathBuf {
         "hil-plant-sim",
         "hil-jitter",
         "hil-daq",
+        "hil-daq-emulator",
     ] {
         let p = bins.join(b);
         std::fs::write(&p, "#!/bin/sh\nexit 0\n").unwrap();
@@ -182,6 +183,19 @@ fn dry_run_changes_nothing_and_uninstall_removes_everything() {
 
     assert!(install(&root, &[]).status.success());
     assert!(root.join("etc/piezo-hil/daemon.toml").is_file());
+    // What a lab engineer reaches for after the install: the emulator, the examples, the
+    // docs, and a template for the card's configuration (never daq.toml itself).
+    assert!(root.join("usr/bin/hil-daq-emulator").is_file());
+    let doc = root.join("usr/share/doc/piezo-hil");
+    for f in ["README.md", "lab-pc.md", "daq.md", "console.md", "identify.md"] {
+        assert!(doc.join(f).is_file(), "{f} not installed");
+    }
+    for e in std::fs::read_dir(repo().join("examples")).unwrap() {
+        let name = e.unwrap().file_name();
+        assert!(doc.join("examples").join(&name).is_file(), "{name:?} not installed");
+    }
+    assert!(root.join("etc/piezo-hil/daq.toml.example").is_file());
+    assert!(!root.join("etc/piezo-hil/daq.toml").exists());
     let tmpfiles = std::fs::read_to_string(root.join("etc/tmpfiles.d/piezo-hil.conf")).unwrap();
     assert!(
         tmpfiles.contains("d /tmp/iceoryx2 0750 piezo-hil piezo-hil -"),
@@ -209,6 +223,8 @@ fn dry_run_changes_nothing_and_uninstall_removes_everything() {
     );
     assert!(!root.join("usr/bin/hil-daemon").exists());
     assert!(!root.join("etc/systemd/system/hil-daemon.service").exists());
+    assert!(!doc.exists(), "{} is left behind", doc.display());
+    assert!(!root.join("etc/piezo-hil/daq.toml.example").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -220,4 +236,33 @@ fn installed_configs_are_the_ones_the_programs_accept() {
     assert_eq!(cfg.output_dir, "/var/lib/piezo-hil/runs");
     let sim = std::fs::read_to_string(repo().join("deploy/config/sim.toml")).unwrap();
     hil_plant_sim::SimConfig::parse(&sim, "deploy/config/sim.toml").unwrap();
+}
+
+#[test]
+fn run_with_sudo_the_build_is_the_invoking_users() {
+    // As root with SUDO_USER set (what `sudo deploy/install.sh` gives), cargo runs as that
+    // user with their rustup cargo on PATH; root's own PATH may have no cargo at all.
+    if unsafe { libc::geteuid() } != 0 {
+        hil_test_support::skip("not root: sudo's environment cannot be reproduced");
+        return;
+    }
+    let root = temp("sudo");
+    let out = Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .arg("--dry-run")
+        .arg("--destdir")
+        .arg(&root)
+        .env("SUDO_USER", "nobody")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{said}{}", String::from_utf8_lossy(&out.stderr));
+    let build = said
+        .lines()
+        .find(|l| l.contains("cargo build"))
+        .unwrap_or_else(|| panic!("no build in:\n{said}"));
+    assert!(build.starts_with("+ sudo -u nobody -H env PATH="), "{build}");
+    assert!(build.contains("/.cargo/bin:"), "{build}");
+    assert!(build.contains("-p hil-daq --bins"), "{build}");
+    let _ = std::fs::remove_dir_all(&root);
 }
