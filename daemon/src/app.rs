@@ -24,8 +24,8 @@ struct Args {
     /// Daemon configuration (TOML); the built-in default if absent.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Rig name; overrides the file's.
-    #[arg(long)]
+    /// Rig name; overrides the file's (so does `HIL_RIG` in the environment, as for `hil`).
+    #[arg(long, env = "HIL_RIG")]
     rig: Option<String>,
     /// Output directory; overrides the file's.
     #[arg(long)]
@@ -106,9 +106,18 @@ fn real_main(args: Vec<std::ffi::OsString>) -> Result<i32> {
         None => serve(&cfg, &cycle, shutdown, args.brief)?,
     };
     shutdown.store(true, Ordering::SeqCst);
-    let CycleThread { handle, jobs, .. } = cycle;
+    let CycleThread {
+        handle,
+        jobs,
+        others,
+        ..
+    } = cycle;
     drop(jobs);
-    match handle.join() {
+    let cycle_result = handle.join();
+    for t in others {
+        let _ = t.join();
+    }
+    match cycle_result {
         Ok(r) => r?,
         Err(_) => bail!("the cycle thread panicked"),
     }
@@ -590,6 +599,7 @@ mod tests {
                     peer: Arc::new(crate::service::PeerWatch::default()),
                     calibration: None,
                     handle: std::thread::spawn(|| Ok(())),
+                    others: Vec::new(),
                 },
                 jobs,
                 cfg,

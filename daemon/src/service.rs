@@ -73,6 +73,12 @@ pub struct CycleThread {
     pub calibration: Option<TimerCalibration>,
     /// The cycle thread.
     pub handle: std::thread::JoinHandle<anyhow::Result<()>>,
+    /// The run and telemetry threads: both end once the cycle thread has and `jobs` is
+    /// dropped. Joined at shutdown, so their iceoryx2 ports and nodes are closed rather
+    /// than left to the next process as a dead node's: cleaning those up leaves a
+    /// service's static file without its dynamic segment, which iceoryx2 then reports as
+    /// `SystemInFlux` to every later process that opens the service.
+    pub others: Vec<std::thread::JoinHandle<()>>,
 }
 
 /// A run as the cycle thread receives it: prepared, with its recorder already listening.
@@ -207,10 +213,10 @@ pub fn spawn_cycle_thread(
     let calibration = ready.calibration;
     // The cycle thread is pinned now; everything else stays off its core.
     hil_rt::leave_rt_core(rt_state.cpu);
-    spawn_telemetry_thread(&cfg.rig, tap, rt_state.cpu)?;
+    let telemetry = spawn_telemetry_thread(&cfg.rig, tap, rt_state.cpu)?;
     let (jobs_tx, jobs_rx) = mpsc::channel::<Job>();
     let (fin_tx, fin_rx) = mpsc::channel::<Finished>();
-    std::thread::Builder::new()
+    let runs = std::thread::Builder::new()
         .name("hil-runs".into())
         .spawn(move || {
             run_thread(
@@ -229,6 +235,7 @@ pub fn spawn_cycle_thread(
         peer,
         calibration,
         handle,
+        others: vec![runs, telemetry],
     })
 }
 
@@ -239,10 +246,10 @@ fn spawn_telemetry_thread(
     rig: &str,
     mut tap: TelemetryTap,
     rt_cpu: Option<usize>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
     let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
     let rig = rig.to_owned();
-    std::thread::Builder::new()
+    let handle = std::thread::Builder::new()
         .name("hil-telemetry".into())
         .spawn(move || {
             hil_rt::leave_rt_core(rt_cpu);
@@ -278,7 +285,7 @@ fn spawn_telemetry_thread(
             }
         })?;
     match ready_rx.recv() {
-        Ok(Ok(())) => Ok(()),
+        Ok(Ok(())) => Ok(handle),
         Ok(Err(e)) => Err(anyhow::anyhow!(e)),
         Err(_) => Err(anyhow::anyhow!("the telemetry thread died during setup")),
     }

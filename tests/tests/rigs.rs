@@ -30,3 +30,47 @@ fn hil_rigs_lists_a_serving_daemon_and_a_wrong_rig_names_the_real_ones() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The iceoryx2 service files that name `rig`.
+fn services_of(rig: &str) -> Vec<String> {
+    let needle = format!("piezo-hil/{rig}/");
+    std::fs::read_dir("/tmp/iceoryx2/services")
+        .map(|d| {
+            d.filter_map(|e| std::fs::read(e.ok()?.path()).ok())
+                .filter_map(|b| {
+                    let t = String::from_utf8_lossy(&b).into_owned();
+                    t.lines()
+                        .find(|l| l.starts_with("service_name") && l.contains(&needle))
+                        .map(str::to_owned)
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn a_daemon_that_shuts_down_leaves_no_service_of_its_rig_behind() {
+    // A service file left without its shared segment made every later process that
+    // opens the service fail with iceoryx2's SystemInFlux: hil-daq could not start on a
+    // rig whose daemon had run and stopped.
+    let rig = rig("rig-clean");
+    let dir = std::env::temp_dir().join(&rig);
+    let mut daemon = ServingDaemon::start(&rig, &dir.join("runs"), None);
+    assert!(
+        !services_of(&rig).is_empty(),
+        "the daemon opened no service"
+    );
+    let out = daemon.hil(&["shutdown"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let status = daemon.wait_exit(std::time::Duration::from_secs(20));
+    assert!(status.is_some_and(|s| s.success()), "{status:?}");
+    assert_eq!(services_of(&rig), Vec::<String>::new());
+    // And the I/O process starts on the rig afterwards.
+    let _sim = SimProcess::start(&rig, None);
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let _ = std::fs::remove_dir_all(&dir);
+}
