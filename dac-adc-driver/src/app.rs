@@ -21,8 +21,8 @@ struct Args {
     /// Configuration file (TOML); the built-in default (serial board) if absent.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Rig name; overrides the file's.
-    #[arg(long)]
+    /// Rig name; overrides the file's (so does `HIL_RIG` in the environment, as for `hil`).
+    #[arg(long, env = "HIL_RIG")]
     rig: Option<String>,
     /// Serial device; overrides serial.device.
     #[arg(long)]

@@ -159,8 +159,8 @@ enum Cmd {
     },
     /// Attach to a running daemon's telemetry and print its timing every second.
     Live {
-        /// Rig of the daemon.
-        #[arg(long, default_value = shm_schema::DEFAULT_RIG)]
+        /// Rig of the daemon (`HIL_RIG` in the environment sets it, as for `hil`).
+        #[arg(long, env = "HIL_RIG", default_value = shm_schema::DEFAULT_RIG)]
         rig: String,
         /// Seconds between lines.
         #[arg(long, default_value_t = 1.0)]

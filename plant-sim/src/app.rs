@@ -15,8 +15,8 @@ struct Args {
     /// Configuration file (TOML: rig, [plant], [io]); the built-in Nano-OP65 default if absent.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Rig name; overrides the file's.
-    #[arg(long)]
+    /// Rig name; overrides the file's (so does `HIL_RIG` in the environment, as for `hil`).
+    #[arg(long, env = "HIL_RIG")]
     rig: Option<String>,
     /// Pin to this core (keep it off the daemon's); overrides `realtime.cpu`.
     #[arg(long)]
