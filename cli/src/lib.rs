@@ -257,7 +257,7 @@ fn dispatch(rig: &str, cmd: Cmd) -> Result<i32> {
             }
             Ok(0)
         }
-        Cmd::Stop => simple(rig, CONTROL_STOP),
+        Cmd::Stop => stop(rig),
         Cmd::Set {
             name,
             value,
@@ -447,6 +447,21 @@ fn rigs() -> Result<i32> {
         };
         println!("{rig:<24} {line}");
     }
+    Ok(0)
+}
+
+/// `hil stop`: ends the running experiment. With nothing running the rig is already where
+/// a stop would put it (outputs safe), so that is success: scripts and shutdown sequences
+/// may stop unconditionally.
+fn stop(rig: &str) -> Result<i32> {
+    let ep = Endpoint::new(rig, &client_name())?;
+    let status = call(&ep, CONTROL_STATUS, "")?;
+    if status.state != STATE_RUNNING {
+        println!("nothing is running: the outputs are at the daemon's idle safe value");
+        return Ok(0);
+    }
+    let ans = call(&ep, CONTROL_STOP, "")?;
+    println!("{}", ans.validated_text()?);
     Ok(0)
 }
 

@@ -101,6 +101,13 @@ fn twenty_concurrent_submissions_run_exactly_one_and_refuse_the_rest_by_name() {
         String::from_utf8_lossy(&stop.stderr)
     );
     outputs[winner] = Some(clients[winner].take().unwrap().wait_with_output().unwrap());
+    // Stopping an idle rig is where a stop would leave it: success, said in words.
+    let again = daemon.hil(&["stop"]);
+    let said = String::from_utf8_lossy(&again.stdout);
+    assert!(
+        again.status.success() && said.contains("nothing is running"),
+        "{said}"
+    );
 
     let mut ran = 0;
     let mut refused = 0;
