@@ -30,8 +30,9 @@ RIG_USER=piezo-hil
 MAKE_USER=1
 BUILD=1
 ETC=/etc
-here="$(cd "$(dirname "$0")" && pwd)"
-repo="$(cd "$here/.." && pwd)"
+# Physical paths: run through a link to deploy/, the checkout is where the link points.
+here="$(cd "$(dirname "$0")" && pwd -P)"
+repo="$(cd "$here/.." && pwd -P)"
 BIN_DIR="$repo/target/release"
 
 while [ $# -gt 0 ]; do

@@ -187,12 +187,21 @@ fn dry_run_changes_nothing_and_uninstall_removes_everything() {
     // docs, and a template for the card's configuration (never daq.toml itself).
     assert!(root.join("usr/bin/hil-daq-emulator").is_file());
     let doc = root.join("usr/share/doc/piezo-hil");
-    for f in ["README.md", "lab-pc.md", "daq.md", "console.md", "identify.md"] {
+    for f in [
+        "README.md",
+        "lab-pc.md",
+        "daq.md",
+        "console.md",
+        "identify.md",
+    ] {
         assert!(doc.join(f).is_file(), "{f} not installed");
     }
     for e in std::fs::read_dir(repo().join("examples")).unwrap() {
         let name = e.unwrap().file_name();
-        assert!(doc.join("examples").join(&name).is_file(), "{name:?} not installed");
+        assert!(
+            doc.join("examples").join(&name).is_file(),
+            "{name:?} not installed"
+        );
     }
     assert!(root.join("etc/piezo-hil/daq.toml.example").is_file());
     assert!(!root.join("etc/piezo-hil/daq.toml").exists());
@@ -256,12 +265,19 @@ fn run_with_sudo_the_build_is_the_invoking_users() {
         .output()
         .unwrap();
     let said = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{said}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let build = said
         .lines()
         .find(|l| l.contains("cargo build"))
         .unwrap_or_else(|| panic!("no build in:\n{said}"));
-    assert!(build.starts_with("+ sudo -u nobody -H env PATH="), "{build}");
+    assert!(
+        build.starts_with("+ sudo -u nobody -H env PATH="),
+        "{build}"
+    );
     assert!(build.contains("/.cargo/bin:"), "{build}");
     assert!(build.contains("-p hil-daq --bins"), "{build}");
     let _ = std::fs::remove_dir_all(&root);
