@@ -83,9 +83,25 @@ fn is_loop(kind: &str) -> bool {
     )
 }
 
+/// Numbers for the printed summary: four decimals at most (trailing zeros dropped), or
+/// five significant digits in e-notation below 1e-3. The files written beside it keep
+/// every digit.
 fn list(xs: &[f64]) -> String {
-    let items: Vec<String> = xs.iter().map(|x| format!("{x:?}")).collect();
+    let items: Vec<String> = xs.iter().map(|&x| short(x)).collect();
     format!("[{}]", items.join(", "))
+}
+
+fn short(x: f64) -> String {
+    if x != 0.0 && x.abs() < 1e-3 {
+        return format!("{x:.4e}");
+    }
+    let s = format!("{x:.4}");
+    let s = s.trim_end_matches('0');
+    if s.ends_with('.') {
+        format!("{s}0")
+    } else {
+        s.to_owned()
+    }
 }
 
 fn convention_name(c: ThresholdConvention) -> &'static str {
@@ -450,4 +466,24 @@ pub fn identify(args: IdentifyArgs) -> Result<i32> {
         eprintln!("wrote {}", f.display());
     }
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_prints_four_decimals_at_most() {
+        assert_eq!(
+            list(&[
+                5.884680320747407,
+                0.0,
+                0.63,
+                171518478.73019442,
+                8.2e-7,
+                -2.5
+            ]),
+            "[5.8847, 0.0, 0.63, 171518478.7302, 8.2000e-7, -2.5]"
+        );
+    }
 }

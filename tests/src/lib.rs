@@ -474,8 +474,22 @@ impl ServingDaemon {
     /// Starts it with `config` (daemon TOML) or the built-in default, and waits (up to
     /// 20 s) until `hil status` gets an answer.
     pub fn start(rig: &str, output_dir: &std::path::Path, config: Option<&str>) -> Self {
+        Self::spawn(rig, output_dir, config, false)
+    }
+
+    /// As [`ServingDaemon::start`], with the real-time priority, core and memory locking
+    /// of its configuration, as the installed service runs (needs root).
+    pub fn start_rt(rig: &str, output_dir: &std::path::Path) -> Self {
+        Self::spawn(rig, output_dir, None, true)
+    }
+
+    fn spawn(rig: &str, output_dir: &std::path::Path, config: Option<&str>, rt: bool) -> Self {
         let mut cmd = Command::new(hil_binary());
-        cmd.args(["daemon", "--no-rt", "--brief", "--rig", rig, "--output-dir"])
+        cmd.arg("daemon");
+        if !rt {
+            cmd.arg("--no-rt");
+        }
+        cmd.args(["--brief", "--rig", rig, "--output-dir"])
             .arg(output_dir);
         if let Some(text) = config {
             let p = std::env::temp_dir().join(format!("{rig}-daemon.toml"));

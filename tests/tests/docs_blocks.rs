@@ -3,9 +3,11 @@
 //! `examples/`, `python/` and `deploy/` of this checkout beside it), so a doc example
 //! that stops working fails the suite instead of a lab engineer.
 //!
-//! Blocks are fenced and say what they are: `sh` and `python` run; `toml` must parse (an
-//! experiment file must also pass `hil check`); `text` (output, layouts, wire bytes) and
-//! `matlab` are read, not run. An indented or untagged block fails the test, so a new
+//! Blocks are fenced and say what they are: `sh` and `python` run; `output` is what the
+//! `sh` block before it prints, and each of its lines must be in that output (a trailing
+//! `…` ends the comparison early), so a printed figure in the docs is the program's;
+//! `toml` must parse (an experiment file must also pass `hil check`); `text` (layouts,
+//! wire bytes, synopses) and `matlab` are read, not run. An indented or untagged block fails the test, so a new
 //! example cannot slip past it.
 //!
 //! What the test machine is not, the rewrites below make up for, each printed with the
@@ -200,10 +202,11 @@ impl Scene {
             "console.md" | "lab-pc.md" => {
                 self._keep
                     .push(Box::new(SimProcess::start(&self.rig, None)));
-                self._keep.push(Box::new(ServingDaemon::start(
+                // Real-time, as the installed service runs: the docs' 60 s realtime
+                // example would lose its peer to a busy machine otherwise.
+                self._keep.push(Box::new(ServingDaemon::start_rt(
                     &self.rig,
                     &self.dir.join("runs"),
-                    None,
                 )));
             }
             "recording.md" => {
@@ -244,8 +247,7 @@ impl Scene {
                     &exp,
                     hil_daemon::experiment_text::PiFfSine::new(name, "realtime", 2000.0, 1.0)
                         .kp(0.0)
-                        // The rig's daemon runs without real-time priority here: its
-                        // first cycles may miss samples while pages fault in.
+                        // Its first cycles may miss samples while pages fault in.
                         .set("on_missed_sample = \"hold\"\npeer_lost_after = 2000")
                         .text(),
                 )
@@ -442,6 +444,7 @@ fn not_run(ws: &[&str], text: &str) -> Option<String> {
 
 /// Runs one shell line to its end, with a limit.
 fn run_to_end(scene: &Scene, line: &str) -> Result<String, String> {
+    // The same limit for every line; what it printed goes to the block's `output`.
     let mut child = scene
         .command("bash")
         .args(["-c", line])
@@ -522,12 +525,15 @@ fn run_doc(root: &Path, doc: &str, report: &mut Vec<String>) -> Vec<String> {
         return failed;
     }
     let scene = Scene::new(root, doc);
+    // What the last `sh` block printed, for an `output` block after it.
+    let mut printed = String::new();
     for b in &blocks {
         let at = format!("{doc}:{}", b.line);
         match b.lang.as_str() {
             "sh" => {
                 let mut background = Vec::new();
                 let mut vars = String::new();
+                printed.clear();
                 for line in shell_lines(&b.body) {
                     let ws = words(&line);
                     if assignment(&line) {
@@ -555,7 +561,8 @@ fn run_doc(root: &Path, doc: &str, report: &mut Vec<String>) -> Vec<String> {
                             r.stop();
                         })
                     } else {
-                        run_to_end(&scene, &format!("{vars}{code}")).map(|_| ())
+                        run_to_end(&scene, &format!("{vars}{code}"))
+                            .map(|out| printed.push_str(&out))
                     };
                     if let Err(e) = result {
                         failed.push(format!("{at}: `{run}`: {e}"));
@@ -563,6 +570,22 @@ fn run_doc(root: &Path, doc: &str, report: &mut Vec<String>) -> Vec<String> {
                 }
                 for mut r in background {
                     r.stop();
+                }
+            }
+            "output" => {
+                let missing: Vec<&str> = b
+                    .body
+                    .iter()
+                    .map(|l| l.trim().trim_end_matches('…').trim_end_matches([',', ' ']))
+                    .filter(|l| !l.is_empty() && !printed.contains(l))
+                    .collect();
+                if missing.is_empty() {
+                    report.push(format!("{at} is what the block before it printed"));
+                } else {
+                    failed.push(format!(
+                        "{at}: the docs show lines the commands before did not print:\n  {}\nthey printed:\n{printed}",
+                        missing.join("\n  ")
+                    ));
                 }
             }
             "python" => {
@@ -632,7 +655,7 @@ fn check_data_blocks(
                     report.push(format!("{at} parses as TOML"));
                 }
             }
-            "sh" | "python" | "text" | "matlab" => {}
+            "sh" | "python" | "output" | "text" | "matlab" => {}
             "" => {}
             other => failed.push(format!(
                 "{at}: a block in {other:?}, which this test does not know"
@@ -679,12 +702,19 @@ fn every_command_and_python_snippet_in_the_docs_runs() {
     }
     println!("{}", report.join("\n"));
     let ran = report.iter().filter(|r| r.contains(" runs ")).count();
+    let shown = report
+        .iter()
+        .filter(|r| r.contains(" is what the block"))
+        .count();
+    println!("{shown} output blocks match what their commands printed");
     println!("{ran} commands and snippets ran");
     assert!(
         ran >= 30,
         "only {ran} commands ran: did the docs lose their examples?"
     );
     assert!(failed.is_empty(), "{}", failed.join("\n"));
+    assert!(shown >= 3, "only {shown} output blocks were compared");
+
     let _ = std::fs::remove_dir_all(&root);
 }
 
