@@ -85,9 +85,18 @@ fn killed_simulator_in_realtime_with_hold_goes_safe_when_the_peer_is_declared_lo
         kill_peer_during("realtime", 200.0, "hold", "reply_timeout_fraction = 0.9");
     assert_eq!(code, 2, "{s}");
     assert_eq!(s["end"]["reason"], "peer-lost", "{s}");
-    // The run was healthy until the kill (~1.5 s = ~300 cycles in).
-    assert!(s["cycles_done"].as_u64().unwrap() > 150, "{s}");
+    // The run was serving until the kill: it ends on one outage of exactly
+    // peer_lost_after misses, the run's last cycles, after a stretch that was answered
+    // (how long a stretch depends on how soon a loaded machine started the run within
+    // the 1.5 s before the kill).
+    let done = s["cycles_done"].as_u64().unwrap();
     assert!(s["missed_samples"].as_u64().unwrap() >= 5, "{s}");
+    let detail = s["end"]["detail"].as_str().unwrap();
+    assert!(
+        detail.contains(&format!("(from cycle {})", done - 5)),
+        "{detail}"
+    );
+    assert!(done > 20, "{s}");
     // Hold for the first four misses, safe at the fifth.
     assert_eq!(s["cycles_to_safe"], 4, "{s}");
     println!(
