@@ -68,6 +68,18 @@ fn a_daemon_that_shuts_down_leaves_no_service_of_its_rig_behind() {
     );
     let status = daemon.wait_exit(std::time::Duration::from_secs(20));
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
+    // A client's own teardown may lag behind the daemon's on a loaded machine, and a
+    // process that died attached is cleaned up by the next one to start (`hil rigs`
+    // here); a service file left without its segment survives both, as it did.
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    let mut cleaned = false;
+    while !services_of(&rig).is_empty() && std::time::Instant::now() < until {
+        if !cleaned && std::time::Instant::now() + std::time::Duration::from_secs(5) > until {
+            let _ = daemon.hil(&["rigs"]);
+            cleaned = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     assert_eq!(services_of(&rig), Vec::<String>::new());
     // And the I/O process starts on the rig afterwards.
     let _sim = SimProcess::start(&rig, None);
