@@ -166,3 +166,85 @@ print(t.num_rows, len(df), units["y"], units["u"], manifest["summary"]["experime
     assert!(String::from_utf8_lossy(&o.stderr).contains("give mat, parquet or csv"));
     let _ = std::fs::remove_dir_all(&scratch);
 }
+
+#[test]
+fn an_experiments_extra_signals_are_recorded_row_for_row_and_read_into_pandas() {
+    if !(needs("numpy") && needs("pandas")) {
+        return;
+    }
+    let scratch = std::env::temp_dir().join(format!("hil-signals-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    std::fs::create_dir_all(&scratch).unwrap();
+    let exp = scratch.join("exp.toml");
+    let text = hil_daemon::experiment_text::PiFfSine::new("signals", "lockstep", 10_000.0, 0.2)
+        .kp(0.0)
+        .signals(&["integral", "command", "velocity"])
+        .text();
+    std::fs::write(&exp, text).unwrap();
+    let runs = scratch.join("runs");
+    let o = hil(&[
+        "demo",
+        "--no-rt",
+        "--experiment",
+        exp.to_str().unwrap(),
+        "--output-dir",
+        runs.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.is_dir())
+        .unwrap();
+    // With kp = 0 and g = 1 the PI's command is r plus its integral action, cycle for
+    // cycle; the velocity is the simulator's declared channel, which follows the slope
+    // of y (not equal to a finite difference: the stage rings near 2 kHz, at a fifth of
+    // the sample rate).
+    let out = python(&format!(
+        r#"
+import numpy as np, piezo_hil
+sig = np.load({sig:?})
+rec = np.load({npy:?})
+assert sig.dtype.names == ("seq", "integral", "command", "velocity"), sig.dtype.names
+assert np.array_equal(sig["seq"], rec["seq"])
+gap = np.abs(sig["command"] - (rec["r"] + sig["integral"])).max()
+slope = (rec["y"][2:] - rec["y"][:-2]) / 2e-4
+rel = 1 - np.corrcoef(slope, sig["velocity"][1:-1])[0, 1]
+df = piezo_hil.read_run({dir:?})
+print(len(sig), gap, rel, np.abs(sig["integral"]).max() > 0, df.attrs["units"]["velocity"], "command" in df.columns)
+"#,
+        sig = dir.join("signals.npy").display().to_string(),
+        npy = dir.join("telemetry.npy").display().to_string(),
+        dir = dir.display().to_string(),
+    ));
+    let w: Vec<&str> = out.split_whitespace().collect();
+    assert_eq!(w[0], "2000", "{out}");
+    assert!(
+        w[1].parse::<f64>().unwrap() < 1e-9,
+        "command ≠ r + integral: {out}"
+    );
+    assert!(
+        w[2].parse::<f64>().unwrap() < 0.05,
+        "velocity is not y's slope: {out}"
+    );
+    assert_eq!(&w[3..], ["True", "µm/s", "True"], "{out}");
+
+    // A name the controller does not have is refused before anything runs, naming the
+    // ones it has.
+    let bad = scratch.join("bad.toml");
+    let text = hil_daemon::experiment_text::PiFfSine::new("bad", "lockstep", 10_000.0, 0.2)
+        .signals(&["integral", "sliding"])
+        .text();
+    std::fs::write(&bad, text).unwrap();
+    let o = hil(&["check", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("recording.signals[1]")
+            && err.contains(
+                "\"sliding\" is not a signal of pi-ff: give one of integral, command, velocity"
+            ),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&scratch);
+}

@@ -96,6 +96,16 @@ pub trait Controller: Send {
     /// between two steps. Where the controller has an integrator it is re-seeded so the
     /// command does not jump. Never allocates; an index it does not have is ignored.
     fn retune_one(&mut self, _index: usize, _value: f64) {}
+    /// Names of internal signals an experiment may have recorded every cycle
+    /// (`[recording] signals`), e.g. an integrator's state. Default: none.
+    fn signals(&self) -> &'static [&'static str] {
+        &[]
+    }
+    /// The value of signal `index` after the last step (NaN for an index it does not
+    /// have). Never allocates.
+    fn signal(&self, _index: usize) -> f64 {
+        f64::NAN
+    }
 }
 
 /// One plant model advanced in discrete time by exactly one sample period per step,

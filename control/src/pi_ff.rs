@@ -185,6 +185,20 @@ impl Controller for PiFf {
         &PI_FF_TUNABLES
     }
 
+    /// `integral`: ki·x, the integral action; `command`: g·r + ki·x + kp·e, the command
+    /// before the inverse (in the plant's output units when there is one).
+    fn signals(&self) -> &'static [&'static str] {
+        &["integral", "command"]
+    }
+
+    fn signal(&self, index: usize) -> f64 {
+        match index {
+            0 => self.params.ki * self.state.x,
+            1 => self.state.u_d,
+            _ => f64::NAN,
+        }
+    }
+
     fn tunable_value(&self, index: usize) -> f64 {
         let p = &self.params;
         [p.kp, p.ki, p.g].get(index).copied().unwrap_or(f64::NAN)

@@ -135,6 +135,14 @@ impl<C: Controller> Controller for SafetyWrapper<C> {
     fn retune_one(&mut self, index: usize, value: f64) {
         self.inner.retune_one(index, value)
     }
+
+    fn signals(&self) -> &'static [&'static str] {
+        self.inner.signals()
+    }
+
+    fn signal(&self, index: usize) -> f64 {
+        self.inner.signal(index)
+    }
 }
 
 impl Controller for Box<dyn Controller> {
@@ -164,6 +172,12 @@ impl Controller for Box<dyn Controller> {
     }
     fn retune_one(&mut self, index: usize, value: f64) {
         (**self).retune_one(index, value)
+    }
+    fn signals(&self) -> &'static [&'static str] {
+        (**self).signals()
+    }
+    fn signal(&self, index: usize) -> f64 {
+        (**self).signal(index)
     }
 }
 

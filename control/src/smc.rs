@@ -385,6 +385,21 @@ impl Controller for Smc {
         &SMC_TUNABLES
     }
 
+    /// `s`: the sliding variable; `u_eq`: the equivalent control; `command`: the command
+    /// before the inverse.
+    fn signals(&self) -> &'static [&'static str] {
+        &["s", "u_eq", "command"]
+    }
+
+    fn signal(&self, index: usize) -> f64 {
+        match index {
+            0 => self.state.s,
+            1 => self.state.u_eq,
+            2 => self.state.u_d,
+            _ => f64::NAN,
+        }
+    }
+
     fn tunable_value(&self, index: usize) -> f64 {
         let p = &self.params;
         [p.k0, p.k1, p.mu].get(index).copied().unwrap_or(f64::NAN)

@@ -158,7 +158,13 @@ fn check_recording_space(cfg: &DaemonConfig, exp: &Experiment) -> Result<(), Str
     }
     let root = PathBuf::from(&cfg.output_dir);
     std::fs::create_dir_all(&root).map_err(|e| format!("creating {}: {e}", root.display()))?;
-    hil_recorder::disk::check_space(&root, exp.cycles, cfg.recording.csv).map_err(|e| e.to_string())
+    hil_recorder::disk::check_space(
+        &root,
+        exp.cycles,
+        cfg.recording.csv,
+        exp.file.recording.signals.len(),
+    )
+    .map_err(|e| e.to_string())
 }
 
 fn run_once(cfg: &DaemonConfig, cycle: &CycleThread, exp: Experiment) -> Result<i32> {

@@ -15,7 +15,7 @@ use hil_control::CycleInput;
 use hil_exchange::DaemonPort;
 use shm_schema::*;
 
-use crate::experiment::{MissedSample, Mode, Prepared};
+use crate::experiment::{MissedSample, Mode, Prepared, SignalSource};
 use crate::timing::Timing;
 
 /// Receives one record per cycle. Must not block or allocate.
@@ -301,6 +301,9 @@ pub struct Cycle<'a, P, O, C> {
     start: u64,
     k: u64,
     prev_wake: Option<u64>,
+    /// This cycle's declared velocity input (NaN without one or without a sample), for
+    /// `[recording] signals`.
+    velocity: f64,
     rec: Telemetry,
 }
 
@@ -375,6 +378,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             start: 0,
             k: 0,
             prev_wake: None,
+            velocity: f64::NAN,
             rec: Telemetry::new(Header::new(0, 0, 0)),
         }
     }
@@ -654,8 +658,10 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 let y = up.inputs[self.channels.position];
                 // Only a channel declared as the velocity is one; controllers that
                 // estimate it ignore the offer.
+                self.velocity = f64::NAN;
                 if let Some(v) = self.channels.velocity {
-                    self.prep.controller.velocity(up.inputs[v]);
+                    self.velocity = up.inputs[v];
+                    self.prep.controller.velocity(self.velocity);
                 }
                 let raw = self.prep.controller.step(&CycleInput {
                     t,
@@ -677,6 +683,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 (y, u)
             }
             Reply::Missed => {
+                self.velocity = f64::NAN;
                 self.out.missed_samples += 1;
                 self.consecutive_missed += 1;
                 *flags |= TELEMETRY_MISSED_SAMPLE;
@@ -749,6 +756,12 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         rec.overruns = self.out.overruns;
         rec.missed_samples = self.out.missed_samples;
         rec.flags = flags;
+        for (slot, src) in rec.signals.iter_mut().zip(&self.prep.signals) {
+            *slot = match *src {
+                SignalSource::Velocity => self.velocity,
+                SignalSource::Controller(i) => self.prep.controller.signal(i),
+            };
+        }
         self.obs.record(rec);
         self.ctl
             .cycles_done

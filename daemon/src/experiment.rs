@@ -7,6 +7,7 @@ use crate::tuning::{mailbox, Inbox, Knobs, Mailbox, ScheduledChange, MAX_CHANGES
 use hil_control::spec::{ControllerSpec, ReferenceSpec};
 use hil_control::Controller;
 use serde::{Deserialize, Serialize};
+use shm_schema::MAX_SIGNALS;
 
 use crate::error::{invalid, parse, ConfigError};
 
@@ -207,6 +208,80 @@ pub struct ExperimentFile {
     /// manifest lists the changes made while it ran.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub tuning: Vec<ScheduledChange>,
+    /// What is recorded beyond the fixed columns.
+    #[serde(default, skip_serializing_if = "RecordingFile::is_empty")]
+    pub recording: RecordingFile,
+}
+
+/// `[recording]` of an experiment: `signals`, up to [`MAX_SIGNALS`] extra values recorded
+/// every cycle into `signals.npy`: `"velocity"` (the channel the I/O process declares as
+/// the velocity; NaN on cycles without a sample) and the controller's own signals
+/// (`Controller::signals`, e.g. pi-ff's `integral` and `command`).
+#[derive(Clone, Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingFile {
+    /// Their names, in the order of the columns.
+    #[serde(default)]
+    pub signals: Vec<String>,
+}
+
+impl RecordingFile {
+    fn is_empty(&self) -> bool {
+        self.signals.is_empty()
+    }
+}
+
+/// Where a recorded signal comes from, resolved once before the run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SignalSource {
+    /// The declared velocity input.
+    Velocity,
+    /// `Controller::signal(index)`.
+    Controller(usize),
+}
+
+/// The sources of `signals` for `controller`, or what is wrong with the list.
+pub fn signal_sources(
+    signals: &[String],
+    controller: &dyn Controller,
+) -> Result<Vec<SignalSource>, (String, String)> {
+    if signals.len() > MAX_SIGNALS {
+        return Err((
+            "recording.signals".into(),
+            format!(
+                "{} signals; a run records at most {MAX_SIGNALS}",
+                signals.len()
+            ),
+        ));
+    }
+    let own = controller.signals();
+    let mut out = Vec::with_capacity(signals.len());
+    for (i, name) in signals.iter().enumerate() {
+        if signals[..i].contains(name) {
+            return Err((
+                format!("recording.signals[{i}]"),
+                format!("{name:?} is listed twice"),
+            ));
+        }
+        let src = if name == "velocity" {
+            SignalSource::Velocity
+        } else if let Some(j) = own.iter().position(|s| s == name) {
+            SignalSource::Controller(j)
+        } else {
+            let mut names: Vec<&str> = own.to_vec();
+            names.push("velocity");
+            return Err((
+                format!("recording.signals[{i}]"),
+                format!(
+                    "{name:?} is not a signal of {}: give one of {}",
+                    controller.name(),
+                    names.join(", ")
+                ),
+            ));
+        };
+        out.push(src);
+    }
+    Ok(out)
 }
 
 /// `[evaluation]`: the window of the tracking metrics (`skip_s` or `last_periods`, or
@@ -276,6 +351,8 @@ pub struct Prepared {
     pub experiment: Experiment,
     /// The controller, built for the experiment's period.
     pub controller: Box<dyn Controller>,
+    /// Where each of `[recording] signals` comes from, in order.
+    pub signals: Vec<SignalSource>,
     /// The reference.
     pub reference: Reference,
     /// Realtime: busy-wait this long before each deadline (0: sleep only). The daemon
@@ -395,6 +472,7 @@ impl Experiment {
                 ),
             ));
         }
+        signal_sources(&file.recording.signals, &*controller).map_err(|(k, why)| bad(&k, why))?;
         let knobs = Knobs::of_rate(file.rate_hz, &*controller, &reference);
         let mut last = 0;
         for (i, c) in file.tuning.iter().enumerate() {
@@ -484,8 +562,11 @@ impl Experiment {
                 .map_err(refused)?;
             mailbox.send(change).map_err(refused)?;
         }
+        let signals = signal_sources(&self.file.recording.signals, &*controller)
+            .map_err(|(k, why)| invalid("experiment", &k, why))?;
         Ok(Prepared {
             experiment: self.clone(),
+            signals,
             controller,
             reference,
             wake_spin_ns: 0,

@@ -20,6 +20,7 @@ pub struct PiFfSine {
     safe_output: Option<f64>,
     settings: Vec<String>,
     evaluation: Vec<String>,
+    signals: Vec<String>,
 }
 
 impl PiFfSine {
@@ -40,6 +41,7 @@ impl PiFfSine {
             safe_output: None,
             settings: Vec::new(),
             evaluation: Vec::new(),
+            signals: Vec::new(),
         }
     }
 
@@ -81,6 +83,12 @@ impl PiFfSine {
         self
     }
 
+    /// `[recording] signals`: extra values recorded every cycle into signals.npy.
+    pub fn signals(mut self, names: &[&str]) -> Self {
+        self.signals = names.iter().map(|n| (*n).to_owned()).collect();
+        self
+    }
+
     /// The file's text.
     pub fn text(&self) -> String {
         let mut t = String::new();
@@ -91,6 +99,9 @@ impl PiFfSine {
         let _ = writeln!(t, "duration_s = {:?}", self.duration_s);
         for line in &self.settings {
             let _ = writeln!(t, "{line}");
+        }
+        if !self.signals.is_empty() {
+            let _ = writeln!(t, "[recording]\nsignals = {:?}", self.signals);
         }
         if !self.evaluation.is_empty() {
             let _ = writeln!(t, "[evaluation]");

@@ -364,6 +364,7 @@ fn run_thread(
                 on_failure: Some(hil_recorder::FailureHook(Arc::new(move || {
                     stop_run.recording_failed.store(true, Ordering::SeqCst)
                 }))),
+                signals: prepared.experiment.file.recording.signals.clone(),
             }) {
                 Ok(r) => Some(r),
                 Err(e) => {

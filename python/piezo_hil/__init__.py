@@ -6,8 +6,9 @@
     df.attrs["units"]["y"]        # "um", or what the run's I/O process declared
     df[df.missed_sample]          # cycles whose sample did not arrive
 
-Columns are those of telemetry.npy (seq, t, r, y, u, e, the four latencies in ns, flags)
-plus one boolean column per flag bit.
+Columns are those of telemetry.npy (seq, t, r, y, u, e, the four latencies in ns, flags),
+one boolean column per flag bit, and the experiment's `[recording] signals` from
+signals.npy when it has any (row for row, same seq).
 """
 import json
 import pathlib
@@ -45,8 +46,25 @@ def read_run(run_dir):
     manifest = json.loads((d / "manifest.json").read_text())
     rec = np.load(d / manifest["binary"]["file"])
     df = pd.DataFrame({name: rec[name] for name in rec.dtype.names})
+    extra = d / "signals.npy"
+    if extra.exists():
+        sig = np.load(extra)
+        if not np.array_equal(sig["seq"], rec["seq"]):
+            raise ValueError(f"{extra}: its rows are not those of telemetry.npy")
+        for name in sig.dtype.names[1:]:
+            df[name] = sig[name]
     for name, bit in FLAGS.items():
         df[name] = (df["flags"].to_numpy() & bit) != 0
-    df.attrs["units"] = units(manifest)
+    u = units(manifest)
+    declared = {
+        c["role"]: c["unit"]
+        for c in manifest.get("summary", {}).get("io_channels", [])
+        if c.get("unit")
+    }
+    for name in df.columns:
+        if name not in u and name not in FLAGS:
+            # A controller's signals carry no declared unit; the velocity its channel's.
+            u[name] = declared.get("velocity", "") if name == "velocity" else ""
+    df.attrs["units"] = u
     df.attrs["manifest"] = manifest
     return df

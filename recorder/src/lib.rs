@@ -47,4 +47,5 @@ pub use npy::{read_npy, NpyWriter, NPY_HEADER_BYTES};
 pub use record::{Record, COLUMNS, RECORD_BYTES};
 pub use session::{
     FailureHook, Pacer, Recording, RecordingOptions, RecordingStats, CSV_FILE, NPY_FILE,
+    SIGNALS_FILE,
 };

@@ -26,11 +26,19 @@ pub fn descr() -> String {
     format!("[{}]", fields.join(", "))
 }
 
+/// The dtype of `signals.npy`: the cycle number, then one double per signal.
+pub fn signals_descr(names: &[String]) -> String {
+    let mut fields = vec!["('seq', '<u8')".to_owned()];
+    fields.extend(names.iter().map(|n| format!("('{n}', '<f8')")));
+    format!("[{}]", fields.join(", "))
+}
+
 fn header(rows: u64) -> [u8; NPY_HEADER_BYTES] {
-    let dict = format!(
-        "{{'descr': {}, 'fortran_order': False, 'shape': ({rows},), }}",
-        descr()
-    );
+    header_of(&descr(), rows)
+}
+
+fn header_of(descr: &str, rows: u64) -> [u8; NPY_HEADER_BYTES] {
+    let dict = format!("{{'descr': {descr}, 'fortran_order': False, 'shape': ({rows},), }}");
     let mut h = [b' '; NPY_HEADER_BYTES];
     h[..6].copy_from_slice(MAGIC);
     h[6] = 1;
@@ -50,14 +58,26 @@ pub struct NpyWriter {
     out: BufWriter<File>,
     rows: u64,
     rows_in_header: u64,
+    descr: String,
+    row_bytes: usize,
 }
 
 impl NpyWriter {
-    /// Creates `path` holding an empty array.
+    /// Creates `path` holding an empty array of telemetry records.
     pub fn create(path: &Path) -> Result<Self, RecorderError> {
+        Self::create_with(path, descr(), RECORD_BYTES)
+    }
+
+    /// Creates `path` holding an empty array of rows of `row_bytes` with dtype `descr`
+    /// (written with [`NpyWriter::push_row`]).
+    pub fn create_with(
+        path: &Path,
+        descr: String,
+        row_bytes: usize,
+    ) -> Result<Self, RecorderError> {
         let io = |e| RecorderError::io(path, e);
         let file = File::create(path).map_err(io)?;
-        file.write_all_at(&header(0), 0).map_err(io)?;
+        file.write_all_at(&header_of(&descr, 0), 0).map_err(io)?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         // The BufWriter writes after the header; position the file there.
         use std::io::Seek;
@@ -67,13 +87,22 @@ impl NpyWriter {
             out,
             rows: 0,
             rows_in_header: 0,
+            descr,
+            row_bytes,
         })
     }
 
     /// Appends one record (buffered).
     #[inline]
     pub fn push(&mut self, r: &Record) -> std::io::Result<()> {
-        self.out.write_all(&r.to_bytes())?;
+        self.push_row(&r.to_bytes())
+    }
+
+    /// Appends one row of the writer's dtype, as little-endian bytes (buffered).
+    #[inline]
+    pub fn push_row(&mut self, row: &[u8]) -> std::io::Result<()> {
+        debug_assert_eq!(row.len(), self.row_bytes);
+        self.out.write_all(row)?;
         self.rows += 1;
         Ok(())
     }
@@ -88,7 +117,9 @@ impl NpyWriter {
     pub fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()?;
         if self.rows != self.rows_in_header {
-            self.out.get_ref().write_all_at(&header(self.rows), 0)?;
+            self.out
+                .get_ref()
+                .write_all_at(&header_of(&self.descr, self.rows), 0)?;
             self.rows_in_header = self.rows;
         }
         Ok(())
@@ -103,13 +134,35 @@ impl NpyWriter {
 
     /// After a failed write: drops what is still buffered (it cannot be written) and
     /// returns the file with the number of whole rows it holds on disk.
-    pub fn abandon(self) -> std::io::Result<(File, u64)> {
+    pub fn abandon(self) -> std::io::Result<Abandoned> {
         let (file, _unwritten) = self.out.into_parts();
         let len = file.metadata()?.len();
-        Ok((
+        Ok(Abandoned {
+            rows: len.saturating_sub(NPY_HEADER_BYTES as u64) / self.row_bytes as u64,
             file,
-            len.saturating_sub(NPY_HEADER_BYTES as u64) / RECORD_BYTES as u64,
-        ))
+            descr: self.descr,
+            row_bytes: self.row_bytes,
+        })
+    }
+}
+
+/// A `.npy` file whose writer failed, to be cut to whole rows.
+pub struct Abandoned {
+    /// The file.
+    pub file: File,
+    /// Whole rows on disk.
+    pub rows: u64,
+    descr: String,
+    row_bytes: usize,
+}
+
+impl Abandoned {
+    /// Cuts it to its first `rows` rows and makes the header say so (see [`cut`]).
+    pub fn cut(&self, rows: u64) -> std::io::Result<()> {
+        self.file
+            .set_len(NPY_HEADER_BYTES as u64 + rows * self.row_bytes as u64)?;
+        self.file.write_all_at(&header_of(&self.descr, rows), 0)?;
+        self.file.sync_all()
     }
 }
 
@@ -190,11 +243,12 @@ mod tests {
         }
         w.flush().unwrap();
         // A torn eleventh row, as a full disk leaves it; the header still says 10.
-        let (file, rows) = w.abandon().unwrap();
-        file.write_all_at(&[1u8; 30], (NPY_HEADER_BYTES + 10 * RECORD_BYTES) as u64)
+        let a = w.abandon().unwrap();
+        a.file
+            .write_all_at(&[1u8; 30], (NPY_HEADER_BYTES + 10 * RECORD_BYTES) as u64)
             .unwrap();
-        assert_eq!(rows, 10);
-        cut(&file, 7).unwrap();
+        assert_eq!(a.rows, 10);
+        a.cut(7).unwrap();
         let back = read_npy(&p).unwrap();
         assert_eq!(back.len(), 7);
         assert_eq!(

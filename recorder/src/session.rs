@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use hil_exchange::{Endpoint, TELEMETRY_QUEUE};
 use serde::{Deserialize, Serialize};
+use shm_schema::MAX_SIGNALS;
 
 use crate::csv::CsvWriter;
 use crate::npy::NpyWriter;
@@ -26,6 +27,9 @@ use crate::RecorderError;
 pub const NPY_FILE: &str = "telemetry.npy";
 /// See [`NPY_FILE`].
 pub const CSV_FILE: &str = "telemetry.csv";
+/// The experiment's `[recording] signals`, when it names any: `seq` and one double
+/// column per signal, row for row with telemetry.npy.
+pub const SIGNALS_FILE: &str = "signals.npy";
 
 /// How often the files are flushed (and the .npy header updated): what a crash can cost.
 const FLUSH_EVERY: Duration = Duration::from_millis(250);
@@ -61,6 +65,9 @@ pub struct RecordingOptions {
     /// Called once, from the writer thread, when the files cannot be written any more;
     /// the daemon stops the run on it.
     pub on_failure: Option<FailureHook>,
+    /// Names of the extra signals the cycle puts into each record's `signals`, in order
+    /// (at most `MAX_SIGNALS`); none: no signals.npy.
+    pub signals: Vec<String>,
 }
 
 /// See [`RecordingOptions::on_failure`].
@@ -233,16 +240,29 @@ fn thread_cpu_s() -> f64 {
     }
 }
 
+/// A record with the experiment's extra signals of the same cycle.
+type Row = (Record, [f64; MAX_SIGNALS]);
+
 struct Files {
     npy: NpyWriter,
     csv: Option<CsvWriter>,
+    /// `signals.npy` and how many signals it has.
+    signals: Option<(NpyWriter, usize)>,
 }
 
 impl Files {
-    fn push(&mut self, r: &Record) -> std::io::Result<()> {
+    fn push(&mut self, (r, extra): &Row) -> std::io::Result<()> {
         self.npy.push(r)?;
         if let Some(c) = &mut self.csv {
             c.push(r)?;
+        }
+        if let Some((w, n)) = &mut self.signals {
+            let mut row = [0u8; 8 * (1 + MAX_SIGNALS)];
+            row[..8].copy_from_slice(&r.seq.to_le_bytes());
+            for (i, v) in extra[..*n].iter().enumerate() {
+                row[8 + 8 * i..16 + 8 * i].copy_from_slice(&v.to_le_bytes());
+            }
+            w.push_row(&row[..8 * (1 + *n)])?;
         }
         Ok(())
     }
@@ -251,12 +271,18 @@ impl Files {
         if let Some(c) = &mut self.csv {
             c.flush()?;
         }
+        if let Some((w, _)) = &mut self.signals {
+            w.flush()?;
+        }
         Ok(())
     }
     fn finish(self) -> std::io::Result<()> {
         self.npy.finish()?;
         if let Some(c) = self.csv {
             c.finish()?;
+        }
+        if let Some((w, _)) = self.signals {
+            w.finish()?;
         }
         Ok(())
     }
@@ -265,12 +291,17 @@ impl Files {
     /// each file, and both are cut to the rows they both hold whole, with the .npy header
     /// saying so. Returns that count: the records that are on disk, readable.
     fn salvage(self) -> std::io::Result<u64> {
-        let (npy, npy_rows) = self.npy.abandon()?;
+        let npy = self.npy.abandon()?;
+        let signals = self.signals.map(|(w, _)| w.abandon()).transpose()?;
+        let whole = npy.rows.min(signals.as_ref().map_or(u64::MAX, |s| s.rows));
         let rows = match self.csv {
-            Some(c) => crate::csv::cut(&c.abandon(), npy_rows)?,
-            None => npy_rows,
+            Some(c) => crate::csv::cut(&c.abandon(), whole)?,
+            None => whole,
         };
-        crate::npy::cut(&npy, rows)?;
+        npy.cut(rows)?;
+        if let Some(s) = signals {
+            s.cut(rows)?;
+        }
         Ok(rows)
     }
 }
@@ -295,8 +326,8 @@ struct WriterOut {
 /// thread keeps emptying the iceoryx2 queue meanwhile.
 fn writer(
     files: Files,
-    rx: mpsc::Receiver<Vec<Record>>,
-    pool: mpsc::Sender<Vec<Record>>,
+    rx: mpsc::Receiver<Vec<Row>>,
+    pool: mpsc::Sender<Vec<Row>>,
     consumed: &AtomicU64,
     dir: &Path,
     on_failure: Option<&FailureHook>,
@@ -416,9 +447,21 @@ fn record(
     } else {
         None
     };
-    let files = Files { npy, csv };
-    let (tx, rx) = mpsc::channel::<Vec<Record>>();
-    let (pool_tx, pool_rx) = mpsc::channel::<Vec<Record>>();
+    let signals = if opts.signals.is_empty() {
+        None
+    } else {
+        st.files.push(SIGNALS_FILE.into());
+        let n = opts.signals.len().min(MAX_SIGNALS);
+        let w = NpyWriter::create_with(
+            &opts.dir.join(SIGNALS_FILE),
+            crate::npy::signals_descr(&opts.signals[..n]),
+            8 * (1 + n),
+        )?;
+        Some((w, n))
+    };
+    let files = Files { npy, csv, signals };
+    let (tx, rx) = mpsc::channel::<Vec<Row>>();
+    let (pool_tx, pool_rx) = mpsc::channel::<Vec<Row>>();
     // Records the writer has taken off the channel (written, or dropped after an error).
     let consumed = Arc::new(AtomicU64::new(0));
     let w2 = consumed.clone();
@@ -430,7 +473,7 @@ fn record(
         .map_err(|e| RecorderError::Thread(e.to_string()))?;
     let _ = ready.send(());
 
-    let mut buf: Vec<Record> = Vec::with_capacity(CHUNK);
+    let mut buf: Vec<Row> = Vec::with_capacity(CHUNK);
     let mut handed = 0u64;
     let mut dropped_full = 0u64;
     let mut next_seq = 0u64;
@@ -440,7 +483,7 @@ fn record(
     let mut last_progress = Instant::now();
     let mut last_data = Instant::now();
     let mut ended_at: Option<Instant> = None;
-    let hand_over = |buf: &mut Vec<Record>, handed: &mut u64| {
+    let hand_over = |buf: &mut Vec<Row>, handed: &mut u64| {
         if buf.is_empty() {
             return;
         }
@@ -484,7 +527,7 @@ fn record(
             if buffered >= MAX_BUFFERED {
                 dropped_full += 1;
             } else {
-                buf.push(Record::from(&t));
+                buf.push((Record::from(&t), t.signals));
                 if buf.len() == CHUNK {
                     hand_over(&mut buf, &mut handed);
                     last_hand_over = Instant::now();
@@ -582,6 +625,7 @@ mod tests {
             avoid_cpu: None,
             label: "unit".into(),
             on_failure: None,
+            signals: Vec::new(),
         })
         .unwrap();
         let ep = Endpoint::new(&rig, "unit-publisher").unwrap();

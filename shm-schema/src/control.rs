@@ -50,7 +50,7 @@ pub const STATE_FAULTED: u32 = 5;
 
 /// Client → daemon.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlRequest.v3")]
+#[type_name("piezo_hil::ControlRequest.v4")]
 #[repr(C)]
 pub struct ControlRequest {
     /// Common header; `seq` is the client's request counter.
@@ -67,7 +67,7 @@ pub struct ControlRequest {
 
 /// Daemon → client.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::ControlAnswer.v3")]
+#[type_name("piezo_hil::ControlAnswer.v4")]
 #[repr(C)]
 pub struct ControlAnswer {
     /// Common header; `seq` echoes the request.

@@ -7,7 +7,7 @@ pub const MAGIC: u32 = u32::from_le_bytes(*b"PHIL");
 
 /// First field of every payload.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
-#[type_name("piezo_hil::Header.v3")]
+#[type_name("piezo_hil::Header.v4")]
 #[repr(C)]
 pub struct Header {
     /// Always [`MAGIC`].

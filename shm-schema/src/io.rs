@@ -43,7 +43,7 @@ pub const STATUS_SEQUENCE_GAP: u32 = 1 << 6;
 
 /// Daemon → I/O process.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Downlink.v3")]
+#[type_name("piezo_hil::Downlink.v4")]
 #[repr(C)]
 pub struct Downlink {
     /// Common header; `seq` is the cycle number, `t_ref_ns` its deadline.
@@ -62,7 +62,7 @@ pub struct Downlink {
 
 /// I/O process → daemon.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Uplink.v3")]
+#[type_name("piezo_hil::Uplink.v4")]
 #[repr(C)]
 pub struct Uplink {
     /// Common header; `seq` echoes the request, `t_ref_ns` is when the inputs were sampled.

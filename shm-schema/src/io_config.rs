@@ -13,7 +13,7 @@ pub const MAX_IO_ORIGIN_BYTES: usize = 256;
 
 /// I/O process → daemon, once per BEGIN.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::IoConfig.v3")]
+#[type_name("piezo_hil::IoConfig.v4")]
 #[repr(C)]
 pub struct IoConfig {
     /// Who: the I/O process's source name, as in its READY (`plant-sim:nano-op65`).

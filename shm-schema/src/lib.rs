@@ -29,7 +29,7 @@ pub use telemetry::*;
 
 /// Version of this contract. Bump it on any change of a payload's layout or meaning; the
 /// type names in the `#[type_name]` attributes must carry the same number (a test checks).
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
 
 /// Number of analogue channels carried per direction. Fixed so frames stay plain data.
 pub const MAX_CHANNELS: usize = 4;

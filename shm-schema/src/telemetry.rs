@@ -21,7 +21,7 @@ pub const TELEMETRY_RETUNED: u32 = 1 << 4;
 
 /// One control cycle.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("piezo_hil::Telemetry.v3")]
+#[type_name("piezo_hil::Telemetry.v4")]
 #[repr(C)]
 pub struct Telemetry {
     /// `seq` is the cycle number, `t_ref_ns` its deadline.
@@ -52,7 +52,12 @@ pub struct Telemetry {
     pub flags: u32,
     /// Reserved, zero.
     pub reserved: u32,
+    /// The experiment's `[recording] signals`, in their order (the rest NaN).
+    pub signals: [f64; MAX_SIGNALS],
 }
+
+/// How many extra signals a run may record per cycle.
+pub const MAX_SIGNALS: usize = 4;
 
 impl Telemetry {
     /// A record with `header` and every value zero.
@@ -72,6 +77,7 @@ impl Telemetry {
             missed_samples: 0,
             flags: 0,
             reserved: 0,
+            signals: [f64::NAN; MAX_SIGNALS],
         }
     }
 }
@@ -81,7 +87,7 @@ pub const TELEMETRY_BATCH: usize = 128;
 
 /// Consecutive cycles' records, oldest first; only the first `len` are valid.
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
-#[type_name("piezo_hil::TelemetryBatch.v3")]
+#[type_name("piezo_hil::TelemetryBatch.v4")]
 #[repr(C)]
 pub struct TelemetryBatch {
     /// Valid records, 1..=[`TELEMETRY_BATCH`].

@@ -54,7 +54,7 @@ fn channel_info_layout() {
 
 #[test]
 fn telemetry_layout() {
-    assert_eq!(size_of::<Telemetry>(), 128);
+    assert_eq!(size_of::<Telemetry>(), 160);
     assert_eq!(offset_of!(Telemetry, t), 32);
     assert_eq!(offset_of!(Telemetry, e), 64);
     assert_eq!(offset_of!(Telemetry, wake_latency_ns), 72);
@@ -68,7 +68,7 @@ fn telemetry_batch_layout() {
     assert_eq!(TELEMETRY_BATCH, 128);
     assert_eq!(offset_of!(TelemetryBatch, len), 0);
     assert_eq!(offset_of!(TelemetryBatch, records), 8);
-    assert_eq!(size_of::<TelemetryBatch>(), 8 + 128 * 128);
+    assert_eq!(size_of::<TelemetryBatch>(), 8 + 128 * 160);
 }
 
 #[test]

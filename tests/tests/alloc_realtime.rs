@@ -25,6 +25,8 @@ fn realtime_experiment(cycles: u64) -> Experiment {
     )
     .kp(0.0)
     .set("on_missed_sample = \"hold\"\npeer_lost_after = 100000")
+    // Extra recorded signals are filled by the cycle: counted with the rest.
+    .signals(&["integral", "command", "velocity"])
     .text();
     Experiment::parse(&text, "test").unwrap()
 }
@@ -69,6 +71,7 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
             avoid_cpu: None,
             label: "alloc".into(),
             on_failure: None,
+            signals: prep.experiment.file.recording.signals.clone(),
         })
         .unwrap();
         // A live view, from another process's point of view: another thread with its own

@@ -10,12 +10,15 @@ use hil_recorder::{read_npy, CSV_FILE, NPY_FILE, NPY_HEADER_BYTES};
 use hil_tests::*;
 
 /// A realtime run at 1 kHz: slow enough to fill a disk on cue, small enough (8000
-/// records, about 2.3 MB with CSV and margin) to pass the disk check on 4 MB.
+/// records, about 2.5 MB with CSV, two extra signals and margin) to pass the disk check
+/// on 4 MB.
 fn run_1khz(name: &str, seconds: f64) -> String {
     PiFfSine::new(name, "realtime", 1000.0, seconds)
         .kp(0.0)
         .safe_output(0.5)
         .set(SLOW_REALTIME)
+        // A third file to keep whole and in step with the other two.
+        .signals(&["integral", "velocity"])
         .text()
 }
 
@@ -171,6 +174,16 @@ fn a_disk_that_fills_mid_run_stops_the_run_as_a_fault_and_keeps_whole_rows() {
     for (k, w) in rows.windows(2).enumerate() {
         assert!(w[0].seq < w[1].seq, "rows {k} and {} out of order", k + 1);
     }
+    let signals = dir.join(hil_recorder::SIGNALS_FILE);
+    assert_eq!(
+        header_rows(&signals),
+        written,
+        "signals.npy rows = records written"
+    );
+    assert_eq!(
+        std::fs::metadata(&signals).unwrap().len(),
+        (NPY_HEADER_BYTES + rows.len() * 24) as u64
+    );
     let csv = std::fs::read_to_string(dir.join(CSV_FILE)).unwrap();
     assert!(
         csv.ends_with('\n'),
