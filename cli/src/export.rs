@@ -11,7 +11,9 @@ use hil_recorder::csv::CsvWriter;
 use hil_recorder::mat::{write_mat, MatValue};
 use hil_recorder::parquet::write_parquet;
 use hil_recorder::record::COLUMNS;
-use hil_recorder::{read_npy, Record, MANIFEST_FILE, NPY_FILE};
+use hil_recorder::{
+    read_npy, read_signals, Record, Signals, MANIFEST_FILE, NPY_FILE, SIGNALS_FILE,
+};
 
 /// Arguments of `hil export`.
 #[derive(clap::Args, Debug)]
@@ -44,8 +46,9 @@ fn column(recs: &[Record], name: &str) -> Vec<f64> {
         .collect()
 }
 
-/// Units of the columns as this run declared them: position and drive from its channels.
-fn units(manifest: &serde_json::Value) -> serde_json::Value {
+/// Units of the columns as this run declared them: position and drive from its channels,
+/// and the extra signals' (the velocity's from its channel, none for a controller's).
+fn units(manifest: &serde_json::Value, signals: &Signals) -> serde_json::Value {
     let channels = manifest["summary"]["io_channels"]
         .as_array()
         .cloned()
@@ -69,6 +72,14 @@ fn units(manifest: &serde_json::Value) -> serde_json::Value {
         };
         m.insert(c.name.to_owned(), unit.into());
     }
+    for name in &signals.names {
+        let unit = if name == "velocity" {
+            of("velocity", "")
+        } else {
+            String::new()
+        };
+        m.insert(name.clone(), unit.into());
+    }
     serde_json::Value::Object(m)
 }
 
@@ -81,6 +92,26 @@ pub fn export(args: ExportArgs) -> Result<i32> {
         .with_context(|| format!("reading {}", manifest_path.display()))?;
     let manifest: serde_json::Value = serde_json::from_str(&manifest_text)
         .with_context(|| format!("{} is not JSON", manifest_path.display()))?;
+    let sig_path = args.run.join(SIGNALS_FILE);
+    let signals = if sig_path.exists() {
+        let s =
+            read_signals(&sig_path).with_context(|| format!("reading {}", sig_path.display()))?;
+        if !s.seq.iter().eq(recs.iter().map(|r| &r.seq)) {
+            bail!(
+                "{}: its rows are not those of {NPY_FILE}",
+                sig_path.display()
+            );
+        }
+        s
+    } else {
+        Signals::default()
+    };
+    let extra: Vec<(&str, &[f64])> = signals
+        .names
+        .iter()
+        .zip(&signals.columns)
+        .map(|(n, c)| (n.as_str(), c.as_slice()))
+        .collect();
     let out = args
         .out
         .clone()
@@ -91,10 +122,11 @@ pub fn export(args: ExportArgs) -> Result<i32> {
                 .iter()
                 .map(|c| (c.name, column(&recs, c.name)))
                 .collect();
-            let units = units(&manifest).to_string();
+            let units = units(&manifest, &signals).to_string();
             let mut vars: Vec<(&str, MatValue<'_>)> = cols
                 .iter()
                 .map(|(n, v)| (*n, MatValue::Column(v)))
+                .chain(extra.iter().map(|(n, v)| (*n, MatValue::Column(v))))
                 .collect();
             vars.push(("units_json", MatValue::Text(&units)));
             vars.push(("manifest_json", MatValue::Text(&manifest_text)));
@@ -111,8 +143,8 @@ pub fn export(args: ExportArgs) -> Result<i32> {
                 .with_context(|| format!("writing {}", out.display()))?;
         }
         "parquet" => {
-            let units = units(&manifest).to_string();
-            write_parquet(&out, &recs, &units, &manifest_text)?;
+            let units = units(&manifest, &signals).to_string();
+            write_parquet(&out, &recs, &extra, &units, &manifest_text)?;
         }
         "csv" => {
             let mut w = CsvWriter::create(&out)?;

@@ -229,6 +229,43 @@ print(len(sig), gap, rel, np.abs(sig["integral"]).max() > 0, df.attrs["units"]["
     );
     assert_eq!(&w[3..], ["True", "µm/s", "True"], "{out}");
 
+    // Exports carry them too, with the velocity's unit.
+    let mat = scratch.join("s.mat");
+    let pq = scratch.join("s.parquet");
+    for (format, file) in [("mat", &mat), ("parquet", &pq)] {
+        let o = hil(&[
+            "export",
+            dir.to_str().unwrap(),
+            "--format",
+            format,
+            "--out",
+            file.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    if needs("scipy") && needs("pyarrow") {
+        let out = python(&format!(
+            r#"
+import json, numpy as np, scipy.io, pyarrow.parquet as pq
+sig = np.load({sig:?})
+m = scipy.io.loadmat({mat:?})
+t = pq.read_table({pq:?})
+for name in ("integral", "command", "velocity"):
+    assert np.array_equal(m[name][:, 0], sig[name], equal_nan=True), name
+    assert np.array_equal(t.column(name).to_numpy(), sig[name], equal_nan=True), name
+print(json.loads(t.schema.metadata[b"piezo_hil.units"])["velocity"], json.loads(str(m["units_json"][0]))["integral"] == "")
+"#,
+            sig = dir.join("signals.npy").display().to_string(),
+            mat = mat.display().to_string(),
+            pq = pq.display().to_string(),
+        ));
+        assert_eq!(
+            out.split_whitespace().collect::<Vec<_>>(),
+            ["µm/s", "True"],
+            "{out}"
+        );
+    }
+
     // A name the controller does not have is refused before anything runs, naming the
     // ones it has.
     let bad = scratch.join("bad.toml");

@@ -43,7 +43,7 @@ pub mod finite_or_null {
     }
 }
 pub use manifest::{HostFacts, Manifest, StartTime, MANIFEST_FILE};
-pub use npy::{read_npy, NpyWriter, NPY_HEADER_BYTES};
+pub use npy::{read_npy, read_signals, NpyWriter, Signals, NPY_HEADER_BYTES};
 pub use record::{Record, COLUMNS, RECORD_BYTES};
 pub use session::{
     FailureHook, Pacer, Recording, RecordingOptions, RecordingStats, CSV_FILE, NPY_FILE,

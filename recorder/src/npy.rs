@@ -175,6 +175,78 @@ pub fn cut(file: &File, rows: u64) -> std::io::Result<()> {
     file.sync_all()
 }
 
+/// A run's `signals.npy`: the names of its signals and one column of each, row for row
+/// with telemetry.npy (`seq` first).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Signals {
+    /// Cycle numbers.
+    pub seq: Vec<u64>,
+    /// Names, in column order.
+    pub names: Vec<String>,
+    /// One column per name.
+    pub columns: Vec<Vec<f64>>,
+}
+
+/// Reads a `signals.npy` written by the recorder (`seq`, then float64 columns).
+pub fn read_signals(path: &Path) -> Result<Signals, RecorderError> {
+    let io = |e| RecorderError::io(path, e);
+    let bytes = std::fs::read(path).map_err(io)?;
+    let bad = |why: String| RecorderError::Format {
+        path: path.display().to_string(),
+        why,
+    };
+    if bytes.len() < NPY_HEADER_BYTES || &bytes[..6] != MAGIC {
+        return Err(bad("not a .npy file of format 1.0".into()));
+    }
+    let dict = std::str::from_utf8(&bytes[10..NPY_HEADER_BYTES])
+        .map_err(|_| bad("header is not text".into()))?;
+    let descr = dict
+        .split("'descr': [")
+        .nth(1)
+        .and_then(|d| d.split(']').next())
+        .ok_or_else(|| bad("no dtype in the header".into()))?;
+    let mut names = Vec::new();
+    for (i, field) in descr.split("), (").enumerate() {
+        let parts: Vec<&str> = field
+            .trim_matches(|c| c == '(' || c == ')')
+            .split(", ")
+            .map(|p| p.trim_matches('\''))
+            .collect();
+        match (i, parts.as_slice()) {
+            (0, ["seq", "<u8"]) => {}
+            (i, [name, "<f8"]) if i > 0 => names.push((*name).to_owned()),
+            _ => return Err(bad(format!("unexpected field {field:?} in the dtype"))),
+        }
+    }
+    let rows: usize = dict
+        .split("'shape': (")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+        .ok_or_else(|| bad("no shape in the header".into()))?;
+    let row = 8 * (1 + names.len());
+    let body = &bytes[NPY_HEADER_BYTES..];
+    if body.len() < rows * row {
+        return Err(bad(format!(
+            "header says {rows} rows, the file holds {}",
+            body.len() / row
+        )));
+    }
+    let mut out = Signals {
+        seq: Vec::with_capacity(rows),
+        columns: vec![Vec::with_capacity(rows); names.len()],
+        names,
+    };
+    let word = |b: &[u8]| <[u8; 8]>::try_from(b).expect("8 bytes");
+    for r in body[..rows * row].chunks_exact(row) {
+        out.seq.push(u64::from_le_bytes(word(&r[..8])));
+        for (i, c) in out.columns.iter_mut().enumerate() {
+            c.push(f64::from_le_bytes(word(&r[8 + 8 * i..16 + 8 * i])));
+        }
+    }
+    Ok(out)
+}
+
 /// Reads a `.npy` file written by [`NpyWriter`] (checks the dtype; rows beyond the
 /// header's count, e.g. a partial row after a crash, are ignored).
 pub fn read_npy(path: &Path) -> Result<Vec<Record>, RecorderError> {
@@ -255,6 +327,29 @@ mod tests {
             std::fs::metadata(&p).unwrap().len(),
             (NPY_HEADER_BYTES + 7 * RECORD_BYTES) as u64
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn signals_round_trip_with_their_names() {
+        let dir = std::env::temp_dir().join(format!("npy-sig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("signals.npy");
+        let names = vec!["integral".to_owned(), "velocity".to_owned()];
+        let mut w = NpyWriter::create_with(&p, signals_descr(&names), 24).unwrap();
+        for k in 0..5u64 {
+            let mut row = [0u8; 24];
+            row[..8].copy_from_slice(&k.to_le_bytes());
+            row[8..16].copy_from_slice(&(k as f64).to_le_bytes());
+            row[16..].copy_from_slice(&f64::NAN.to_le_bytes());
+            w.push_row(&row).unwrap();
+        }
+        w.finish().unwrap();
+        let s = read_signals(&p).unwrap();
+        assert_eq!(s.names, names);
+        assert_eq!(s.seq, [0, 1, 2, 3, 4]);
+        assert_eq!(s.columns[0], [0.0, 1.0, 2.0, 3.0, 4.0]);
+        assert!(s.columns[1].iter().all(|v| v.is_nan()));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -23,7 +23,7 @@ pub const MANIFEST_KEY: &str = "piezo_hil.manifest";
 /// Rows per row group: readers can skip through a long run without holding it whole.
 const ROW_GROUP: usize = 1 << 20;
 
-fn schema() -> String {
+fn schema(extra: &[(&str, &[f64])]) -> String {
     let mut s = String::from("message telemetry {\n");
     for c in COLUMNS {
         let (ty, logical) = match c.dtype {
@@ -33,15 +33,20 @@ fn schema() -> String {
         };
         s.push_str(&format!("  required {ty} {}{logical};\n", c.name));
     }
+    for (name, _) in extra {
+        s.push_str(&format!("  required double {name};\n"));
+    }
     s.push('}');
     s
 }
 
-/// Writes `recs` to `path` with `units` (JSON, column name → unit) and `manifest` (the
-/// run's manifest.json text) as key-value metadata.
+/// Writes `recs` to `path`, then the `extra` double columns (the run's signals, one
+/// value per record), with `units` (JSON, column name → unit) and `manifest` (the run's
+/// manifest.json text) as key-value metadata.
 pub fn write_parquet(
     path: &Path,
     recs: &[Record],
+    extra: &[(&str, &[f64])],
     units: &str,
     manifest: &str,
 ) -> Result<(), RecorderError> {
@@ -49,7 +54,13 @@ pub fn write_parquet(
         path: path.display().to_string(),
         why: format!("writing Parquet: {e}"),
     };
-    let schema = Arc::new(parse_message_type(&schema()).map_err(fail)?);
+    if let Some((name, _)) = extra.iter().find(|(_, v)| v.len() != recs.len()) {
+        return Err(RecorderError::Format {
+            path: path.display().to_string(),
+            why: format!("signal {name} does not have one value per record"),
+        });
+    }
+    let schema = Arc::new(parse_message_type(&schema(extra)).map_err(fail)?);
     let props = WriterProperties::builder()
         .set_dictionary_enabled(false)
         .set_created_by(format!("piezo-hil {}", env!("CARGO_PKG_VERSION")))
@@ -60,7 +71,8 @@ pub fn write_parquet(
         .build();
     let file = std::fs::File::create(path).map_err(|e| RecorderError::io(path, e))?;
     let mut w = SerializedFileWriter::new(file, schema, Arc::new(props)).map_err(fail)?;
-    for chunk in recs.chunks(ROW_GROUP) {
+    for (g, chunk) in recs.chunks(ROW_GROUP).enumerate() {
+        let rows = g * ROW_GROUP..g * ROW_GROUP + chunk.len();
         let mut group = w.next_row_group().map_err(fail)?;
         for c in COLUMNS {
             let mut col = group
@@ -84,6 +96,16 @@ pub fn write_parquet(
                 }
             }
             .map_err(fail)?;
+            col.close().map_err(fail)?;
+        }
+        for (_, values) in extra {
+            let mut col = group
+                .next_column()
+                .map_err(fail)?
+                .expect("one column writer per schema column");
+            col.typed::<DoubleType>()
+                .write_batch(&values[rows.clone()], None, None)
+                .map_err(fail)?;
             col.close().map_err(fail)?;
         }
         group.close().map_err(fail)?;
@@ -120,7 +142,7 @@ mod tests {
 
     #[test]
     fn every_column_has_a_parquet_type_of_its_npy_dtype() {
-        let s = schema();
+        let s = schema(&[]);
         for c in COLUMNS {
             assert!(s.contains(&format!(" {}", c.name)), "{s}");
         }
@@ -146,7 +168,15 @@ mod tests {
                 flags: 1 << 31,
             })
             .collect();
-        write_parquet(&path, &recs, r#"{"y":"µm"}"#, "{}").unwrap();
+        let integral: Vec<f64> = (0..1000).map(|k| k as f64).collect();
+        write_parquet(
+            &path,
+            &recs,
+            &[("integral", &integral)],
+            r#"{"y":"µm"}"#,
+            "{}",
+        )
+        .unwrap();
         let reader = SerializedFileReader::new(std::fs::File::open(&path).unwrap()).unwrap();
         let meta = reader.metadata().file_metadata();
         assert_eq!(meta.num_rows(), 1000);
