@@ -178,7 +178,7 @@ fn an_experiments_extra_signals_are_recorded_row_for_row_and_read_into_pandas() 
     let exp = scratch.join("exp.toml");
     let text = hil_daemon::experiment_text::PiFfSine::new("signals", "lockstep", 10_000.0, 0.2)
         .kp(0.0)
-        .signals(&["integral", "command", "velocity"])
+        .signals(&["integral", "command", "velocity", "input0"])
         .text();
     std::fs::write(&exp, text).unwrap();
     let runs = scratch.join("runs");
@@ -205,8 +205,10 @@ fn an_experiments_extra_signals_are_recorded_row_for_row_and_read_into_pandas() 
 import numpy as np, piezo_hil
 sig = np.load({sig:?})
 rec = np.load({npy:?})
-assert sig.dtype.names == ("seq", "integral", "command", "velocity"), sig.dtype.names
+assert sig.dtype.names == ("seq", "integral", "command", "velocity", "input0"), sig.dtype.names
 assert np.array_equal(sig["seq"], rec["seq"])
+# Input 0 is the position channel as it arrived: y itself.
+assert np.array_equal(sig["input0"], rec["y"], equal_nan=True)
 gap = np.abs(sig["command"] - (rec["r"] + sig["integral"])).max()
 slope = (rec["y"][2:] - rec["y"][:-2]) / 2e-4
 rel = 1 - np.corrcoef(slope, sig["velocity"][1:-1])[0, 1]
@@ -279,7 +281,7 @@ print(json.loads(t.schema.metadata[b"piezo_hil.units"])["velocity"], json.loads(
     assert!(
         err.contains("recording.signals[1]")
             && err.contains(
-                "\"sliding\" is not a signal of pi-ff: give one of integral, command, velocity"
+                "\"sliding\" is not a signal of pi-ff: give one of integral, command, velocity, input0 to input3"
             ),
         "{err}"
     );

@@ -304,6 +304,8 @@ pub struct Cycle<'a, P, O, C> {
     /// This cycle's declared velocity input (NaN without one or without a sample), for
     /// `[recording] signals`.
     velocity: f64,
+    /// This cycle's inputs as they arrived (NaN without a sample), for the same.
+    inputs: [f64; MAX_CHANNELS],
     rec: Telemetry,
 }
 
@@ -379,6 +381,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             k: 0,
             prev_wake: None,
             velocity: f64::NAN,
+            inputs: [f64::NAN; MAX_CHANNELS],
             rec: Telemetry::new(Header::new(0, 0, 0)),
         }
     }
@@ -659,6 +662,10 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 // Only a channel declared as the velocity is one; controllers that
                 // estimate it ignore the offer.
                 self.velocity = f64::NAN;
+                // Channels the peer does not have read NaN, never a zero.
+                let n = (up.n_inputs as usize).min(MAX_CHANNELS);
+                self.inputs = [f64::NAN; MAX_CHANNELS];
+                self.inputs[..n].copy_from_slice(&up.inputs[..n]);
                 if let Some(v) = self.channels.velocity {
                     self.velocity = up.inputs[v];
                     self.prep.controller.velocity(self.velocity);
@@ -684,6 +691,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             }
             Reply::Missed => {
                 self.velocity = f64::NAN;
+                self.inputs = [f64::NAN; MAX_CHANNELS];
                 self.out.missed_samples += 1;
                 self.consecutive_missed += 1;
                 *flags |= TELEMETRY_MISSED_SAMPLE;
@@ -759,6 +767,7 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         for (slot, src) in rec.signals.iter_mut().zip(&self.prep.signals) {
             *slot = match *src {
                 SignalSource::Velocity => self.velocity,
+                SignalSource::Input(i) => self.inputs[i],
                 SignalSource::Controller(i) => self.prep.controller.signal(i),
             };
         }

@@ -7,7 +7,7 @@ use crate::tuning::{mailbox, Inbox, Knobs, Mailbox, ScheduledChange, MAX_CHANGES
 use hil_control::spec::{ControllerSpec, ReferenceSpec};
 use hil_control::Controller;
 use serde::{Deserialize, Serialize};
-use shm_schema::MAX_SIGNALS;
+use shm_schema::{MAX_CHANNELS, MAX_SIGNALS};
 
 use crate::error::{invalid, parse, ConfigError};
 
@@ -216,7 +216,8 @@ pub struct ExperimentFile {
 /// `[recording]` of an experiment: `signals`, up to [`MAX_SIGNALS`] extra values recorded
 /// every cycle into `signals.npy`: `"velocity"` (the channel the I/O process declares as
 /// the velocity; NaN on cycles without a sample) and the controller's own signals
-/// (`Controller::signals`, e.g. pi-ff's `integral` and `command`).
+/// (`Controller::signals`, e.g. pi-ff's `integral` and `command`), and any input channel as
+/// it arrived, `input0` to `input3` (a monitor channel of the DAQ).
 #[derive(Clone, Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecordingFile {
@@ -236,6 +237,9 @@ impl RecordingFile {
 pub enum SignalSource {
     /// The declared velocity input.
     Velocity,
+    /// Input channel `index` of the I/O process as it arrived (`input0`, `input1`, …:
+    /// a monitor channel, say), NaN on cycles without a sample.
+    Input(usize),
     /// `Controller::signal(index)`.
     Controller(usize),
 }
@@ -263,13 +267,20 @@ pub fn signal_sources(
                 format!("{name:?} is listed twice"),
             ));
         }
+        let input = name
+            .strip_prefix("input")
+            .and_then(|n| n.parse::<usize>().ok())
+            .filter(|&n| n < MAX_CHANNELS);
         let src = if name == "velocity" {
             SignalSource::Velocity
+        } else if let Some(n) = input {
+            SignalSource::Input(n)
         } else if let Some(j) = own.iter().position(|s| s == name) {
             SignalSource::Controller(j)
         } else {
-            let mut names: Vec<&str> = own.to_vec();
-            names.push("velocity");
+            let mut names: Vec<String> = own.iter().map(|s| (*s).to_owned()).collect();
+            names.push("velocity".into());
+            names.push(format!("input0 to input{}", MAX_CHANNELS - 1));
             return Err((
                 format!("recording.signals[{i}]"),
                 format!(
