@@ -36,6 +36,19 @@ fn run_dir(scratch: &Path) -> PathBuf {
         .unwrap()
 }
 
+/// `hil export DIR --format FORMAT --out OUT`, which must succeed.
+fn export(dir: &Path, format: &str, out: &Path) {
+    let o = hil(&[
+        "export",
+        dir.to_str().unwrap(),
+        "--format",
+        format,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 fn python(script: &str) -> String {
     let py = Path::new(env!("CARGO_MANIFEST_DIR")).join("../python");
     let o = Command::new("python3")
@@ -77,15 +90,7 @@ fn a_run_exports_to_mat_and_reads_into_pandas_with_units_and_flags() {
     std::fs::create_dir_all(&scratch).unwrap();
     let dir = run_dir(&scratch);
     let mat = scratch.join("run.mat");
-    let o = hil(&[
-        "export",
-        dir.to_str().unwrap(),
-        "--format",
-        "mat",
-        "--out",
-        mat.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    export(&dir, "mat", &mat);
     let out = python(&format!(
         r#"
 import json, numpy as np, scipy.io
@@ -126,15 +131,7 @@ print(len(df), df.attrs["units"]["y"], int(df.missed_sample.sum()))
     // Parquet: the .npy's values and types (unsigned stays unsigned, NaN stays NaN), the
     // units and the manifest in the file's metadata, read by pyarrow and by pandas.
     let pq = scratch.join("run.parquet");
-    let o = hil(&[
-        "export",
-        dir.to_str().unwrap(),
-        "--format",
-        "parquet",
-        "--out",
-        pq.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    export(&dir, "parquet", &pq);
     let out = python(&format!(
         r#"
 import json, numpy as np, pandas as pd, pyarrow.parquet as pq
@@ -235,15 +232,7 @@ print(len(sig), gap, rel, np.abs(sig["integral"]).max() > 0, df.attrs["units"]["
     let mat = scratch.join("s.mat");
     let pq = scratch.join("s.parquet");
     for (format, file) in [("mat", &mat), ("parquet", &pq)] {
-        let o = hil(&[
-            "export",
-            dir.to_str().unwrap(),
-            "--format",
-            format,
-            "--out",
-            file.to_str().unwrap(),
-        ]);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        export(&dir, format, file);
     }
     if needs("scipy") && needs("pyarrow") {
         let out = python(&format!(
