@@ -6,6 +6,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use hil_daemon::experiment_text::PiFfSine;
+
 fn hil(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_hil"))
         .args(args)
@@ -13,12 +15,10 @@ fn hil(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-fn run_dir(scratch: &Path) -> PathBuf {
+/// Records `experiment` (its text) with `hil demo` under `scratch/runs`; the run's directory.
+fn run_dir(scratch: &Path, experiment: &PiFfSine) -> PathBuf {
     let exp = scratch.join("exp.toml");
-    let text = hil_daemon::experiment_text::PiFfSine::new("export", "lockstep", 10_000.0, 0.2)
-        .kp(0.0)
-        .text();
-    std::fs::write(&exp, text).unwrap();
+    std::fs::write(&exp, experiment.text()).unwrap();
     let runs = scratch.join("runs");
     let o = hil(&[
         "demo",
@@ -88,7 +88,10 @@ fn a_run_exports_to_mat_and_reads_into_pandas_with_units_and_flags() {
     let scratch = std::env::temp_dir().join(format!("hil-export-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch).unwrap();
-    let dir = run_dir(&scratch);
+    let dir = run_dir(
+        &scratch,
+        &PiFfSine::new("export", "lockstep", 10_000.0, 0.2).kp(0.0),
+    );
     let mat = scratch.join("run.mat");
     export(&dir, "mat", &mat);
     let out = python(&format!(
@@ -172,27 +175,12 @@ fn an_experiments_extra_signals_are_recorded_row_for_row_and_read_into_pandas() 
     let scratch = std::env::temp_dir().join(format!("hil-signals-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&scratch);
     std::fs::create_dir_all(&scratch).unwrap();
-    let exp = scratch.join("exp.toml");
-    let text = hil_daemon::experiment_text::PiFfSine::new("signals", "lockstep", 10_000.0, 0.2)
-        .kp(0.0)
-        .signals(&["integral", "command", "velocity", "input0"])
-        .text();
-    std::fs::write(&exp, text).unwrap();
-    let runs = scratch.join("runs");
-    let o = hil(&[
-        "demo",
-        "--no-rt",
-        "--experiment",
-        exp.to_str().unwrap(),
-        "--output-dir",
-        runs.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let dir = std::fs::read_dir(&runs)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.is_dir())
-        .unwrap();
+    let dir = run_dir(
+        &scratch,
+        &PiFfSine::new("signals", "lockstep", 10_000.0, 0.2)
+            .kp(0.0)
+            .signals(&["integral", "command", "velocity", "input0"]),
+    );
     // With kp = 0 and g = 1 the PI's command is r plus its integral action, cycle for
     // cycle; the velocity is the simulator's declared channel, which follows the slope
     // of y (not equal to a finite difference: the stage rings near 2 kHz, at a fifth of
@@ -260,7 +248,7 @@ print(json.loads(t.schema.metadata[b"piezo_hil.units"])["velocity"], json.loads(
     // A name the controller does not have is refused before anything runs, naming the
     // ones it has.
     let bad = scratch.join("bad.toml");
-    let text = hil_daemon::experiment_text::PiFfSine::new("bad", "lockstep", 10_000.0, 0.2)
+    let text = PiFfSine::new("bad", "lockstep", 10_000.0, 0.2)
         .signals(&["integral", "sliding"])
         .text();
     std::fs::write(&bad, text).unwrap();
