@@ -175,6 +175,14 @@ pub fn cut(file: &File, rows: u64) -> std::io::Result<()> {
     file.sync_all()
 }
 
+/// The row count in a header's `'shape': (N,)`.
+fn header_rows(dict: &str) -> Option<u64> {
+    dict.split("'shape': (")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+}
+
 /// A run's `signals.npy`: the names of its signals and one column of each, row for row
 /// with telemetry.npy (`seq` first).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -218,12 +226,7 @@ pub fn read_signals(path: &Path) -> Result<Signals, RecorderError> {
             _ => return Err(bad(format!("unexpected field {field:?} in the dtype"))),
         }
     }
-    let rows: usize = dict
-        .split("'shape': (")
-        .nth(1)
-        .and_then(|s| s.split(',').next())
-        .and_then(|s| s.trim().parse().ok())
-        .ok_or_else(|| bad("no shape in the header".into()))?;
+    let rows = header_rows(dict).ok_or_else(|| bad("no shape in the header".into()))? as usize;
     let row = 8 * (1 + names.len());
     let body = &bytes[NPY_HEADER_BYTES..];
     if body.len() < rows * row {
@@ -272,12 +275,7 @@ pub fn read_npy(path: &Path) -> Result<Vec<Record>, RecorderError> {
     if !dict.contains(&descr()) {
         return Err(bad("dtype is not the piezo-hil telemetry record".into()));
     }
-    let rows: u64 = dict
-        .split("'shape': (")
-        .nth(1)
-        .and_then(|s| s.split(',').next())
-        .and_then(|s| s.trim().parse().ok())
-        .ok_or_else(|| bad("no shape in the header".into()))?;
+    let rows = header_rows(dict).ok_or_else(|| bad("no shape in the header".into()))?;
     let len = f.metadata().map_err(io)?.len();
     let have = len.saturating_sub(NPY_HEADER_BYTES as u64) / RECORD_BYTES as u64;
     if have < rows {
