@@ -301,10 +301,8 @@ pub struct Cycle<'a, P, O, C> {
     start: u64,
     k: u64,
     prev_wake: Option<u64>,
-    /// This cycle's declared velocity input (NaN without one or without a sample), for
-    /// `[recording] signals`.
-    velocity: f64,
-    /// This cycle's inputs as they arrived (NaN without a sample), for the same.
+    /// This cycle's inputs as they arrived (NaN without a sample), for `[recording]
+    /// signals`.
     inputs: [f64; MAX_CHANNELS],
     rec: Telemetry,
 }
@@ -380,7 +378,6 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
             start: 0,
             k: 0,
             prev_wake: None,
-            velocity: f64::NAN,
             inputs: [f64::NAN; MAX_CHANNELS],
             rec: Telemetry::new(Header::new(0, 0, 0)),
         }
@@ -659,16 +656,14 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 self.outage_safe_at = None;
                 self.out.timing.exchange.record(exchange_ns);
                 let y = up.inputs[self.channels.position];
-                // Only a channel declared as the velocity is one; controllers that
-                // estimate it ignore the offer.
-                self.velocity = f64::NAN;
                 // Channels the peer does not have read NaN, never a zero.
                 let n = (up.n_inputs as usize).min(MAX_CHANNELS);
                 self.inputs = [f64::NAN; MAX_CHANNELS];
                 self.inputs[..n].copy_from_slice(&up.inputs[..n]);
+                // Only a channel declared as the velocity is one; controllers that
+                // estimate it ignore the offer.
                 if let Some(v) = self.channels.velocity {
-                    self.velocity = up.inputs[v];
-                    self.prep.controller.velocity(self.velocity);
+                    self.prep.controller.velocity(up.inputs[v]);
                 }
                 let raw = self.prep.controller.step(&CycleInput {
                     t,
@@ -690,7 +685,6 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
                 (y, u)
             }
             Reply::Missed => {
-                self.velocity = f64::NAN;
                 self.inputs = [f64::NAN; MAX_CHANNELS];
                 self.out.missed_samples += 1;
                 self.consecutive_missed += 1;
@@ -766,7 +760,9 @@ impl<'a, P: DaemonPort, O: Observer, C: CycleClock> Cycle<'a, P, O, C> {
         rec.flags = flags;
         for (slot, src) in rec.signals.iter_mut().zip(&self.prep.signals) {
             *slot = match *src {
-                SignalSource::Velocity => self.velocity,
+                SignalSource::Velocity => {
+                    self.channels.velocity.map_or(f64::NAN, |v| self.inputs[v])
+                }
                 SignalSource::Input(i) => self.inputs[i],
                 SignalSource::Controller(i) => self.prep.controller.signal(i),
             };
