@@ -349,7 +349,11 @@ fn telemetry_thread(shared: &Shared, rig: &str, node: &str) {
             flush(shared, &mut chunk);
         }
         if got == 0 {
-            std::thread::sleep(Duration::from_millis(2));
+            // Records only leave at the next flush, so waking before it buys nothing; the
+            // queue holds 160 ms of a 100 kHz loop, three times this wait. Each wake-up
+            // is a timer interrupt on the core the I/O peer answers from.
+            let next = CHUNK_EVERY.saturating_sub(last_flush.elapsed());
+            std::thread::sleep(next.max(Duration::from_millis(1)));
         }
     }
 }

@@ -621,76 +621,33 @@ progress_s = 0.0
     }
 
     /// The 10 kHz loop with the lab console open on it, against the same loop with it
-    /// closed, both on a service daemon fed by `hil run`: the console and its page share
-    /// the non-real-time core with the peer, and must not reach the loop.
+    /// closed, on a service daemon fed by `hil run`: the console and its page share the
+    /// non-real-time core with the peer, and must not reach the loop.
+    ///
+    /// Both sides come from one run, in blocks of 2 s: separate runs each calibrate their
+    /// own spin margin and meet the machine in another mood, and on this kind of VM their
+    /// wake-up p99s differ twentyfold with nothing changed (0.15 to 2.8 µs over five 15 s
+    /// runs with the console closed), which no 10 % criterion survives. Within one run the
+    /// margin is the same for both sides; each round of four blocks holds two of each, in
+    /// an order that does not repeat ([`console_plan`]). A side's figure is the median of
+    /// its blocks' p99s: a second of bad host lands in one block or two, and pooled it
+    /// would decide the p99 of a whole side. Half the closed blocks against the other half
+    /// show what the comparison can resolve.
     fn console_rows(&mut self) -> Result<()> {
-        // Closed and open alternate, twice: a drift of the machine over the minute (the
-        // host, a neighbour) then weighs on both sides alike.
-        const ROUNDS: usize = 2;
-        let secs = self.secs(15.0);
+        let block_s = CONSOLE_BLOCK_S;
+        let rounds = (self.secs(CONSOLE_ROUNDS * 4.0 * block_s) / (4.0 * block_s))
+            .round()
+            .max(2.0) as usize;
+        let plan = console_plan(rounds);
+        let blocks = plan.len();
+        let guard_s = 0.25;
+        // Lead-in past the run's start, and a tail so the last block ends inside the run.
+        let lead_s = 1.0;
+        let run_s = lead_s + blocks as f64 * block_s + 1.0;
         eprintln!(
-            "hil-jitter bench: 10 kHz for {secs} s as a service, console closed then open, {ROUNDS} times"
+            "hil-jitter bench: 10 kHz for {run_s:.0} s as a service, console closed or open in {blocks} blocks of {block_s} s"
         );
-        let (mut closed, mut open, mut bytes) = (Vec::new(), Vec::new(), 0u64);
-        for round in 1..=ROUNDS {
-            for with_console in [false, true] {
-                let label = format!(
-                    "console-{}-{round}",
-                    if with_console { "open" } else { "closed" }
-                );
-                let exp = timing_experiment(&label, 10_000.0, secs);
-                let (s, got) = self.service_run(&label, &exp, with_console)?;
-                bytes += got.unwrap_or(0);
-                if with_console { &mut open } else { &mut closed }.push(s);
-            }
-        }
-        let lost = |runs: &[Value]| {
-            let sum = |key: &str| {
-                runs.iter()
-                    .map(|s| s[key].as_u64().unwrap_or(0))
-                    .sum::<u64>()
-            };
-            format!(
-                "{} missed, {} overruns",
-                sum("missed_samples"),
-                sum("overruns")
-            )
-        };
-        let note = format!(
-            "{ROUNDS} × {secs} s each, alternating; console closed: {}; open: {}, its page received {:.1} MB",
-            lost(&closed),
-            lost(&open),
-            bytes as f64 / 1e6
-        );
-        // The mean of the runs' p99s on each side.
-        let p99 = |runs: &[Value], metric: &str| {
-            runs.iter()
-                .map(|s| us(pct(s, metric).unwrap_or_default().p99))
-                .sum::<f64>()
-                / runs.len() as f64
-        };
-        for (metric, words) in [("wake_latency", "wake-up"), ("exchange", "exchange")] {
-            self.row(ratio_row(
-                &format!("10 kHz {words} p99, console open"),
-                p99(&open, metric),
-                "µs",
-                Some(("console closed", p99(&closed, metric))),
-                Some(("≤ 1.1× closed", 1.1)),
-                &note,
-            ));
-        }
-        Ok(())
-    }
-
-    /// One run of `experiment` on a daemon started as a service (as systemd starts it) and
-    /// submitted with `hil run --json`, with or without the lab console watching it; returns
-    /// the summary and, with the console, the bytes its page's WebSocket received.
-    fn service_run(
-        &mut self,
-        label: &str,
-        experiment: &str,
-        with_console: bool,
-    ) -> Result<(Value, Option<u64>)> {
+        let label = "console";
         let dir = self.dir(label)?;
         let rig = self.rig();
         let _sim = self.start_sim(&rig, &dir)?;
@@ -699,24 +656,58 @@ progress_s = 0.0
         d.arg("--config").arg(&cfg);
         let _daemon = Proc::spawn(d, "hil-daemon", &dir.join("daemon.log"))?;
         wait_for_daemon(&rig, &dir)?;
-        let console = if with_console {
-            Some(ConsoleLoad::start(&rig, &dir, self.opts.cpu)?)
-        } else {
-            None
-        };
         let exp = dir.join("experiment.toml");
-        std::fs::write(&exp, experiment)?;
-        let mut run = program("hil", "run")?;
-        let out = run
+        std::fs::write(&exp, timing_experiment(label, 10_000.0, run_s))?;
+        let runs = dir.join("runs");
+        let mut run = program("hil", "run")?
             .arg("--rig")
             .arg(&rig)
             .arg(&exp)
             .arg("--json")
             .stdin(Stdio::null())
+            .stdout(Stdio::piped())
             .stderr(std::fs::File::create(dir.join("hil-run.log"))?)
-            .output()
-            .context("running hil run")?;
-        let received = console.map(ConsoleLoad::stop).transpose()?;
+            .spawn()
+            .context("starting hil run")?;
+        // The run directory appears just before the first cycle.
+        let until = Instant::now() + Duration::from_secs(30);
+        while !std::fs::read_dir(&runs).is_ok_and(|mut d| d.next().is_some()) {
+            if Instant::now() >= until || run.try_wait()?.is_some() {
+                bail!(
+                    "the console run did not start; see {}",
+                    dir.join("hil-run.log").display()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_secs_f64(lead_s));
+        let first_ms = unix_ms();
+        let (mut bytes, mut cpu_s, mut wall_s) = (0u64, 0.0, 0.0);
+        for (b, &open) in plan.iter().enumerate() {
+            let end = Duration::from_secs_f64((b + 1) as f64 * block_s);
+            if self.stop.load(Ordering::Relaxed) {
+                bail!("interrupted");
+            }
+            let page = if open {
+                Some(ConsoleLoad::start(
+                    &rig,
+                    &dir,
+                    &format!("console-{b}.log"),
+                    self.opts.cpu,
+                )?)
+            } else {
+                None
+            };
+            let left = (first_ms as f64 / 1e3 + end.as_secs_f64()) - unix_ms() as f64 / 1e3;
+            std::thread::sleep(Duration::from_secs_f64(left.max(0.0)));
+            if let Some(p) = page {
+                let (n, cpu, wall) = p.stop()?;
+                bytes += n;
+                cpu_s += cpu;
+                wall_s += wall;
+            }
+        }
+        let out = run.wait_with_output().context("waiting for hil run")?;
         let stdout = String::from_utf8_lossy(&out.stdout);
         let summary: Value = serde_json::from_str(stdout.trim()).with_context(|| {
             format!(
@@ -726,7 +717,270 @@ progress_s = 0.0
             )
         })?;
         std::fs::write(dir.join("summary.json"), stdout.as_bytes())?;
-        Ok((summary, received))
+        let run_dir = PathBuf::from(summary["output_dir"].as_str().unwrap_or_default());
+        let manifest: Value = serde_json::from_str(
+            &std::fs::read_to_string(run_dir.join("manifest.json"))
+                .with_context(|| format!("reading the manifest in {}", run_dir.display()))?,
+        )?;
+        let start_ms = manifest["start_unix_ms"]
+            .as_u64()
+            .context("the console run's manifest has no start_unix_ms")?;
+        let records = hil_recorder::read_npy(&run_dir.join("telemetry.npy"))
+            .with_context(|| format!("reading the telemetry in {}", run_dir.display()))?;
+        let first_s = (first_ms as f64 - start_ms as f64) / 1e3;
+        let blocks_of = ConsoleBlocks::sort(&records, first_s, block_s, &plan, guard_s);
+        let (closed, open) = (
+            blocks_of.pooled(Blocks::Closed),
+            blocks_of.pooled(Blocks::Open),
+        );
+        let wake = |s: &ConsoleSide| s.wake_p99_us();
+        let exchange = |s: &ConsoleSide| s.exchange_p99_us();
+        let aa = |metric: fn(&ConsoleSide) -> f64| {
+            blocks_of.median_p99(Blocks::ClosedEven, metric)
+                / blocks_of.median_p99(Blocks::ClosedOdd, metric)
+        };
+        let note = format!(
+            "one {run_s:.0} s run in {blocks} blocks of {block_s} s, in each round of four two \
+             closed and two open, {guard_s} s either side of each switch left out; each side's \
+             figure is the median of its blocks' p99s. Closed: {}; blocks with a wake-up p99 \
+             over 1 µs {}; pooled p99 wake-up {:.2} µs, exchange {:.2} µs. Open: {}; blocks \
+             with a wake-up p99 over 1 µs {}; pooled p99 wake-up {:.2} µs, exchange {:.2} µs; \
+             the console used {:.1} % of a core and its page received {:.1} MB. Closed against \
+             closed (alternate closed blocks): wake-up {:.2}×, exchange {:.2}×",
+            closed.words(),
+            blocks_of.over(Blocks::Closed, 1.0),
+            closed.wake_p99_us(),
+            closed.exchange_p99_us(),
+            open.words(),
+            blocks_of.over(Blocks::Open, 1.0),
+            open.wake_p99_us(),
+            open.exchange_p99_us(),
+            100.0 * cpu_s / wall_s.max(1e-9),
+            bytes as f64 / 1e6,
+            aa(wake),
+            aa(exchange),
+        );
+        for (words, metric) in [
+            ("wake-up", wake as fn(&ConsoleSide) -> f64),
+            ("exchange", exchange),
+        ] {
+            self.row(ratio_row(
+                &format!("10 kHz {words} p99, console open"),
+                blocks_of.median_p99(Blocks::Open, metric),
+                "µs",
+                Some((
+                    "console closed",
+                    blocks_of.median_p99(Blocks::Closed, metric),
+                )),
+                Some(("≤ 1.1× closed", 1.1)),
+                &note,
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Rounds of the console comparison's full length, each of four blocks, two closed and
+/// two open.
+const CONSOLE_ROUNDS: f64 = 8.0;
+/// A block: the console starts and its page connects within a few hundred ms, and a block
+/// must be mostly steady state.
+const CONSOLE_BLOCK_S: f64 = 2.0;
+
+/// Which blocks of the console comparison have the console open: in each round of four,
+/// two closed and two open in an order drawn from a fixed seed. A fixed pattern lines up
+/// with whatever on the machine recurs at its own period (on this VM a second of late
+/// wake-ups every 9 s, against a round of 8 s, fell on the same block of every round).
+fn console_plan(rounds: usize) -> Vec<bool> {
+    const ORDERS: [[bool; 4]; 6] = [
+        [false, false, true, true],
+        [false, true, false, true],
+        [false, true, true, false],
+        [true, false, false, true],
+        [true, false, true, false],
+        [true, true, false, false],
+    ];
+    let mut x: u64 = 0x5eed_c0de;
+    (0..rounds)
+        .flat_map(|_| {
+            // splitmix64
+            x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = x;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+            ORDERS[((z ^ (z >> 31)) % 6) as usize]
+        })
+        .collect()
+}
+
+fn unix_ms() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64)
+}
+
+/// One side of the console comparison: the cycles of its blocks.
+struct ConsoleSide {
+    wake: hil_latency::LatencyHistogram,
+    exchange: hil_latency::LatencyHistogram,
+    cycles: u64,
+    missed: u64,
+    overruns: u64,
+}
+
+impl ConsoleSide {
+    fn new() -> Self {
+        Self {
+            wake: hil_latency::LatencyHistogram::new(),
+            exchange: hil_latency::LatencyHistogram::new(),
+            cycles: 0,
+            missed: 0,
+            overruns: 0,
+        }
+    }
+
+    fn add(&mut self, r: &hil_recorder::Record, skipped: u64) {
+        self.cycles += 1;
+        self.overruns += skipped;
+        self.wake.record(u64::from(r.wake_latency));
+        // A missed sample has no round trip; the daemon's own histogram leaves it out too.
+        if r.y.is_nan() {
+            self.missed += 1;
+        } else {
+            self.exchange.record(u64::from(r.exchange));
+        }
+    }
+
+    fn merge(&mut self, other: &ConsoleSide) {
+        // Same bounds on both: merging cannot fail.
+        let _ = self.wake.merge(&other.wake);
+        let _ = self.exchange.merge(&other.exchange);
+        self.cycles += other.cycles;
+        self.missed += other.missed;
+        self.overruns += other.overruns;
+    }
+
+    fn wake_p99_us(&self) -> f64 {
+        us(self.wake.percentiles().p99)
+    }
+
+    fn exchange_p99_us(&self) -> f64 {
+        us(self.exchange.percentiles().p99)
+    }
+
+    fn words(&self) -> String {
+        format!(
+            "{} cycles, {} missed, {} overruns",
+            self.cycles, self.missed, self.overruns
+        )
+    }
+}
+
+/// The console run's cycles sorted into its blocks.
+struct ConsoleBlocks {
+    /// Whether each block had the console open.
+    plan: Vec<bool>,
+    blocks: Vec<ConsoleSide>,
+}
+
+/// Which blocks a figure of the console comparison pools.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Blocks {
+    Open,
+    Closed,
+    /// The first, third, … closed block.
+    ClosedOdd,
+    /// The second, fourth, … closed block.
+    ClosedEven,
+}
+
+impl ConsoleBlocks {
+    /// `first_s`: the first block's start in experiment time; cycles within `guard_s` of a
+    /// block's edge belong to no block.
+    fn sort(
+        records: &[hil_recorder::Record],
+        first_s: f64,
+        block_s: f64,
+        plan: &[bool],
+        guard_s: f64,
+    ) -> Self {
+        let blocks = plan.len();
+        let mut out = Self {
+            plan: plan.to_vec(),
+            blocks: (0..blocks).map(|_| ConsoleSide::new()).collect(),
+        };
+        let mut prev: Option<u64> = None;
+        for r in records {
+            // Cycles an overrun skipped leave a gap in seq.
+            let skipped = prev.map_or(0, |p| r.seq.saturating_sub(p + 1));
+            prev = Some(r.seq);
+            let into = r.t - first_s;
+            if into < 0.0 {
+                continue;
+            }
+            let b = (into / block_s) as usize;
+            let pos = into - b as f64 * block_s;
+            if b >= blocks || pos < guard_s || pos >= block_s - guard_s {
+                continue;
+            }
+            out.blocks[b].add(r, skipped);
+        }
+        out
+    }
+
+    /// The chosen blocks' cycles together.
+    fn pooled(&self, which: Blocks) -> ConsoleSide {
+        let mut c = ConsoleSide::new();
+        for (_, s) in self.chosen(which) {
+            c.merge(s);
+        }
+        c
+    }
+
+    fn chosen(&self, which: Blocks) -> impl Iterator<Item = (usize, &ConsoleSide)> {
+        let mut closed_seen = 0;
+        self.blocks
+            .iter()
+            .enumerate()
+            .filter(move |&(b, _)| {
+                let open = self.plan[b];
+                if !open {
+                    closed_seen += 1;
+                }
+                match which {
+                    Blocks::Open => open,
+                    Blocks::Closed => !open,
+                    Blocks::ClosedOdd => !open && closed_seen % 2 == 1,
+                    Blocks::ClosedEven => !open && closed_seen % 2 == 0,
+                }
+            })
+            .filter(|(_, s)| s.cycles > 0)
+    }
+
+    /// "k of n": the chosen blocks whose wake-up p99 is over `us`.
+    fn over(&self, which: Blocks, us: f64) -> String {
+        let p: Vec<f64> = self.chosen(which).map(|(_, s)| s.wake_p99_us()).collect();
+        format!("{} of {}", p.iter().filter(|&&v| v > us).count(), p.len())
+    }
+
+    /// The median over the chosen blocks of each block's own p99 of `metric`, µs.
+    fn median_p99(&self, which: Blocks, metric: fn(&ConsoleSide) -> f64) -> f64 {
+        let mut v: Vec<f64> = self.chosen(which).map(|(_, s)| metric(s)).collect();
+        median(&mut v)
+    }
+}
+
+/// The median; NaN for none.
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        (v[m - 1] + v[m]) / 2.0
     }
 }
 
@@ -759,14 +1013,15 @@ fn wait_for_daemon(rig: &str, dir: &Path) -> Result<()> {
 /// console sends (scope chunks, state, timing), as a browser on a lab member's machine
 /// would. Its rendering costs nothing on the rig; the console's own work does.
 struct ConsoleLoad {
-    _console: Proc,
+    console: Proc,
+    started: Instant,
     stop: std::sync::Arc<AtomicBool>,
     reader: std::thread::JoinHandle<std::io::Result<u64>>,
 }
 
 impl ConsoleLoad {
-    fn start(rig: &str, dir: &Path, rt_cpu: usize) -> Result<Self> {
-        let log = dir.join("console.log");
+    fn start(rig: &str, dir: &Path, log: &str, rt_cpu: usize) -> Result<Self> {
+        let log = dir.join(log);
         let mut c = program("hil", "console")?;
         c.arg("--rig")
             .arg(rig)
@@ -776,6 +1031,7 @@ impl ConsoleLoad {
             .arg(rt_cpu.to_string())
             .arg("--runs")
             .arg(dir.join("runs"));
+        let started = Instant::now();
         let console = Proc::spawn(c, "hil console", &log)?;
         let until = Instant::now() + Duration::from_secs(15);
         let addr = loop {
@@ -804,14 +1060,21 @@ impl ConsoleLoad {
             .name("console-page".into())
             .spawn(move || read_until(sock, &flag))?;
         Ok(Self {
-            _console: console,
+            console,
+            started,
             stop,
             reader,
         })
     }
 
-    /// Closes the page and the console; the bytes the page received.
-    fn stop(self) -> Result<u64> {
+    /// Closes the page and the console; the bytes the page received, and the console's
+    /// CPU time and wall time from its start, s.
+    fn stop(self) -> Result<(u64, f64, f64)> {
+        let cpu = self
+            .console
+            .cpu_s()
+            .context("reading the console's CPU time")?;
+        let wall = self.started.elapsed().as_secs_f64();
         self.stop.store(true, Ordering::Relaxed);
         let n = self
             .reader
@@ -821,7 +1084,7 @@ impl ConsoleLoad {
         if n == 0 {
             bail!("the console sent its page nothing during the run");
         }
-        Ok(n)
+        Ok((n, cpu, wall))
     }
 }
 
@@ -1269,6 +1532,89 @@ fn write_outputs(opts: &BenchOptions, r: &BenchReport) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_console_plan_balances_each_round_and_does_not_repeat() {
+        let plan = console_plan(8);
+        assert_eq!(plan, console_plan(8), "the same order every run");
+        assert_eq!(plan.len(), 32);
+        for round in plan.chunks(4) {
+            assert_eq!(round.iter().filter(|&&o| o).count(), 2, "{plan:?}");
+        }
+        let distinct: std::collections::HashSet<&[bool]> = plan.chunks(4).collect();
+        assert!(distinct.len() >= 3, "{plan:?}");
+    }
+
+    fn rec(seq: u64, t: f64, wake: u32, exchange: u32, missed: bool) -> hil_recorder::Record {
+        hil_recorder::Record {
+            seq,
+            t,
+            r: 0.0,
+            y: if missed { f64::NAN } else { 0.0 },
+            u: 0.0,
+            e: 0.0,
+            wake_latency: wake,
+            exchange,
+            compute: 0,
+            sample_to_actuation: 0,
+            flags: 0,
+        }
+    }
+
+    #[test]
+    fn console_blocks_sort_cycles_by_time_and_judge_by_the_median() {
+        // Four 1 s blocks from t = 0.505, closed, open, open, closed; 100 cycles a second.
+        let plan = [false, true, true, false];
+        let mut records = Vec::new();
+        let mut seq = 0;
+        while seq < 500 {
+            let t = seq as f64 / 100.0;
+            let b = (t - 0.505).floor();
+            // Block 3 is a bad second of the host: every cycle late by 50 µs.
+            let wake = if b == 3.0 {
+                50_000
+            } else {
+                100 + b.max(0.0) as u32 * 10
+            };
+            // One overrun (a skipped cycle) and one missed sample in block 1.
+            if seq == 200 {
+                seq += 1;
+                continue;
+            }
+            records.push(rec(seq, t, wake, 3_000, seq == 210));
+            seq += 1;
+        }
+        let blocks = ConsoleBlocks::sort(&records, 0.505, 1.0, &plan, 0.2);
+        // Cycles within 0.2 s of a block's edge belong to none: 60 of each block's 100.
+        assert_eq!(blocks.blocks[0].cycles, 60);
+        assert_eq!(
+            blocks.blocks[1].cycles, 59,
+            "the skipped cycle is not there"
+        );
+        assert_eq!(blocks.blocks[1].overruns, 1);
+        assert_eq!(blocks.blocks[1].missed, 1);
+        assert_eq!(blocks.blocks[1].exchange.len(), 58);
+        let open = blocks.pooled(Blocks::Open);
+        assert_eq!(open.cycles, 119);
+        // Closed: blocks 0 (100 ns) and 3 (50 µs); the median of two is their mean.
+        let wake = |s: &ConsoleSide| s.wake_p99_us();
+        let closed = blocks.median_p99(Blocks::Closed, wake);
+        assert!((closed - 25.05).abs() < 0.1, "{closed}");
+        let open = blocks.median_p99(Blocks::Open, wake);
+        assert!((open - 0.115).abs() < 0.01, "{open}");
+        assert_eq!(blocks.over(Blocks::Closed, 1.0), "1 of 2");
+        assert_eq!(blocks.over(Blocks::Open, 1.0), "0 of 2");
+        // Alternate closed blocks: the first closed block, then the second.
+        assert!(blocks.median_p99(Blocks::ClosedOdd, wake) < 1.0);
+        assert!(blocks.median_p99(Blocks::ClosedEven, wake) > 40.0);
+    }
+
+    #[test]
+    fn the_median_of_none_is_nan() {
+        assert!(median(&mut []).is_nan());
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);
+    }
 
     #[test]
     fn the_readme_section_is_replaced_between_its_markers() {
