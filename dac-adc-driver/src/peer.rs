@@ -89,9 +89,14 @@ fn watch(service: &str, every: Duration, dead: &AtomicBool, stop: &AtomicBool) {
         // node's creation elsewhere must not trip the watchdog under a live daemon.
         let mut alive = false;
         let mut dead_seen = 0usize;
+        // Each node listed costs reading and parsing its details: stop at the first live
+        // publisher, which is all the answer needs.
         let listed = Node::<ipc::Service>::list(Config::global_config(), |state| {
             match &state {
-                NodeState::Alive(view) if publishers.contains(view.id()) => alive = true,
+                NodeState::Alive(view) if publishers.contains(view.id()) => {
+                    alive = true;
+                    return CallbackProgression::Stop;
+                }
                 NodeState::Dead(view) if publishers.contains(view.id()) => dead_seen += 1,
                 _ => {}
             }

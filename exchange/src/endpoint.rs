@@ -2,7 +2,7 @@
 //! segments belong to this rig's user.
 use core::fmt::Debug;
 
-use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::node::{NodeCreationFailure, NodeView};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
@@ -143,13 +143,50 @@ pub(crate) fn refusal(
 }
 
 /// Removes the shared-memory resources of nodes whose process is gone.
+///
+/// iceoryx2 0.9 cannot finish a node whose removal was cut short: its details are gone,
+/// a port's tag is left in its directory, the directory cannot be removed, and the node
+/// stays listed as dead for good. Every later listing pays for it (the I/O peer's daemon
+/// watch lists ten times a second), so such a node's port tags, which name ports of a
+/// process that is gone, are removed and the cleanup is tried again.
 fn remove_dead_nodes() {
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::<ipc::Service>::Dead(view) = state {
-            let _ = view.try_remove_stale_resources();
+            let again = view.clone();
+            if view.try_remove_stale_resources().is_err()
+                && again.details().is_none()
+                && clear_port_tags(&again.id().to_string())
+            {
+                let _ = again.try_remove_stale_resources();
+            }
         }
         CallbackProgression::Continue
     });
+}
+
+/// Removes the port tags from the directory of the dead node `id` (as iceoryx2 prints it,
+/// hexadecimal) when they are all it holds; whether any were removed.
+fn clear_port_tags(id: &str) -> bool {
+    let Ok(value) = u128::from_str_radix(id, 16) else {
+        return false;
+    };
+    let g = &Config::global_config().global;
+    let lossy = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    let dir = std::path::PathBuf::from(lossy(g.node_dir().as_bytes())).join(value.to_string());
+    let suffix = lossy(g.node.port_tag_suffix.as_bytes());
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return false;
+    };
+    let files: Vec<_> = entries.filter_map(Result::ok).map(|e| e.path()).collect();
+    let all_tags = files.iter().all(|f| {
+        f.is_file()
+            && f.file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with(&suffix))
+    });
+    if files.is_empty() || !all_tags {
+        return false;
+    }
+    files.iter().all(|f| std::fs::remove_file(f).is_ok())
 }
 
 pub(crate) fn port_error(port: &'static str, service: String, e: impl Debug) -> ExchangeError {
