@@ -286,12 +286,25 @@ fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
         let (pu, du) = (unit(first, "position", "µm"), unit(first, "drive", "V"));
         let one = recorded.len() == 1;
         let whole = |c: Chart| if one { annotate(c, first, args) } else { c };
+        // An open loop whose reference is the drive has no r on the position axis and no
+        // tracking error to draw; its u and the u–y loop say what there is to say.
+        let drive_ref = recorded
+            .iter()
+            .all(|r| r.summary.tracking.reference_is_drive);
         let c = Chart::new(
-            "Reference and output, whole run (min and max per column)",
+            if drive_ref {
+                "Output, whole run (min and max per column)"
+            } else {
+                "Reference and output, whole run (min and max per column)"
+            },
             time(),
             Axis::linear(&format!("position ({pu})")),
-        )
-        .with(envelope_of(first, args, "reference r", |r| r.r));
+        );
+        let c = if drive_ref {
+            c
+        } else {
+            c.with(envelope_of(first, args, "reference r", |r| r.r))
+        };
         let c = recorded.iter().fold(c, |c, run| {
             c.with(envelope_of(run, args, &format!("y: {}", run.label), |r| {
                 r.y
@@ -311,12 +324,18 @@ fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
             columns: args.columns,
         };
         let mut c = Chart::new(
-            &format!("Reference and output, the last {}", seconds(span)),
+            &if drive_ref {
+                format!("Output, the last {}", seconds(span))
+            } else {
+                format!("Reference and output, the last {}", seconds(span))
+            },
             time(),
             Axis::linear(&format!("position ({pu})")),
         );
-        let (t, r) = time_series(first, &zoom, |r| r.r);
-        c = c.with(Series::line("reference r", t, r));
+        if !drive_ref {
+            let (t, r) = time_series(first, &zoom, |r| r.r);
+            c = c.with(Series::line("reference r", t, r));
+        }
         for run in &recorded {
             let (t, y) = time_series(run, &zoom, |r| r.y);
             c = c.with(Series::line(&format!("y: {}", run.label), t, y));
@@ -339,6 +358,9 @@ fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
                 |r: &Record| r.u,
             ),
         ] {
+            if drive_ref && stem == "error" {
+                continue;
+            }
             let mut c = Chart::new(
                 &format!("{title}, whole run (min and max per column)"),
                 time(),
@@ -349,19 +371,21 @@ fn charts(runs: &[Run], args: &ReportArgs) -> Vec<(String, Chart)> {
             }
             out.push((stem.to_owned(), whole(c)));
         }
-        let mut c = Chart::new(
-            &format!("Tracking error e = r − y, the last {}", seconds(span)),
-            time(),
-            Axis::linear(&format!("error ({pu})")),
-        );
-        for run in &recorded {
-            let (t, e) = time_series(run, &zoom, |r| r.e);
-            c = c.with(Series::line(&run.label, t, e));
+        if !drive_ref {
+            let mut c = Chart::new(
+                &format!("Tracking error e = r − y, the last {}", seconds(span)),
+                time(),
+                Axis::linear(&format!("error ({pu})")),
+            );
+            for run in &recorded {
+                let (t, e) = time_series(run, &zoom, |r| r.e);
+                c = c.with(Series::line(&run.label, t, e));
+            }
+            out.push((
+                "error-zoom".to_owned(),
+                if one { annotate(c, first, &zoom) } else { c },
+            ));
         }
-        out.push((
-            "error-zoom".to_owned(),
-            if one { annotate(c, first, &zoom) } else { c },
-        ));
         // The loop over the evaluation window: the steady state, not the transient.
         let mut c = Chart::new(
             "Hysteresis loop over the evaluation window",
@@ -508,6 +532,12 @@ fn rows(runs: &[Run]) -> Vec<Row> {
             let rec = s.recording.as_ref().map_or("off".to_owned(), |x| {
                 format!("{} / {}", x.records_written, x.records_lost)
             });
+            // An open loop driven by its reference has no tracking error: said once.
+            let error = |v: f64, first: bool| match (t.reference_is_drive, first) {
+                (true, true) => "– (open loop: r is the drive)".to_owned(),
+                (true, false) => "–".to_owned(),
+                _ => value(v, 4),
+            };
             Row {
                 cells: vec![
                     r.label.clone(),
@@ -516,9 +546,9 @@ fn rows(runs: &[Run]) -> Vec<Row> {
                     format!("{}", s.rate_hz),
                     format!("{}/{}", s.cycles_done, s.cycles_planned),
                     end,
-                    value(t.max_abs_error, 4),
-                    value(t.mean_abs_error, 4),
-                    value(t.rms_error, 4),
+                    error(t.max_abs_error, true),
+                    error(t.mean_abs_error, false),
+                    error(t.rms_error, false),
                     value(t.peak_abs_u, 3),
                     format!("{} / {}", s.missed_samples, s.overruns),
                     rec,

@@ -354,6 +354,24 @@ fn bouc_wen_identification_writes_a_bimorph_plant_the_simulator_takes() {
         &loop_text,
         &examples("bimorph-sim.toml"),
     );
+    // Driven open loop by its reference (volts, the position in metres): no tracking
+    // error is claimed, in the summary or the report.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["tracking"]["reference_is_drive"], true, "{summary}");
+    assert!(summary["tracking"]["max_abs_error"].is_null(), "{summary}");
+    let o = hil(&["report", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(run.join("report/report.md")).unwrap();
+    assert!(md.contains("– (open loop: r is the drive)"), "{md}");
+    assert!(
+        !md.contains("error.png") && !md.contains("error-zoom.png"),
+        "{md}"
+    );
+    assert!(
+        md.contains("control.png") && md.contains("hysteresis.png"),
+        "{md}"
+    );
     let out = dir.join("model");
     let o = hil(&[
         "identify",

@@ -38,6 +38,10 @@ pub struct Tracking {
     /// Time after which |e| stayed within the band to the end, s; `None` without a band or
     /// if the run ended outside it.
     pub settling_time_s: Option<f64>,
+    /// The reference is the drive itself (an open loop without an inverse) and the
+    /// channels give r and y different units: the error figures are left out (null).
+    #[serde(default)]
+    pub reference_is_drive: bool,
 }
 
 /// Everything a run is summarised by.
@@ -213,6 +217,24 @@ impl RunSummary {
         let m = &outcome.metrics;
         // Without a sample in the window nothing was measured: not a perfect 0.
         let measured = |v: f64| if m.n > 0 { v } else { f64::NAN };
+        let io_channels = ChannelEntry::list(outcome.io_channels.as_ref());
+        // Only where the channels say r and y differ in unit: a plant driven in µm (Hwang
+        // et al.'s) tracks in open loop as well as closed.
+        let unit = |role: &str| {
+            io_channels
+                .iter()
+                .find(|c| c.role == role && !c.unit.is_empty())
+                .map(|c| c.unit.clone())
+        };
+        let reference_is_drive = !exp.file.controller.tracks_reference()
+            && matches!((unit("position"), unit("drive")), (Some(p), Some(d)) if p != d);
+        let error = |v: f64| {
+            if reference_is_drive {
+                f64::NAN
+            } else {
+                measured(v)
+            }
+        };
         Self {
             format: 1,
             version: env!("CARGO_PKG_VERSION").to_owned(),
@@ -225,7 +247,7 @@ impl RunSummary {
             end: outcome.end.clone(),
             fault: outcome.end.is_fault(),
             io_source: outcome.io_source.clone(),
-            io_channels: ChannelEntry::list(outcome.io_channels.as_ref()),
+            io_channels,
             changes: outcome.changes.clone(),
             changes_unapplied: outcome.changes_unapplied,
             missed_samples: outcome.missed_samples,
@@ -244,13 +266,14 @@ impl RunSummary {
             tracking: Tracking {
                 window_start_s: outcome.eval_start_s,
                 samples: m.n,
-                max_abs_error: measured(m.max_abs_error),
-                mean_abs_error: measured(m.mean_abs_error),
-                rms_error: measured(m.rms_error),
+                max_abs_error: error(m.max_abs_error),
+                mean_abs_error: error(m.mean_abs_error),
+                rms_error: error(m.rms_error),
                 peak_abs_u: measured(m.peak_abs_u),
                 peak_abs_u_run: outcome.peak_abs_u_run,
                 settling_band: outcome.settling_band,
                 settling_time_s: outcome.settling_time_s,
+                reference_is_drive,
             },
             timing: outcome.timing.summary(),
             realtime: rt,
@@ -307,10 +330,20 @@ impl RunSummary {
         let t = &self.tracking;
         let end = self.end.describe();
         let (eu, uu) = (self.unit_of("position"), self.unit_of("drive"));
+        let errors = if t.reference_is_drive {
+            "open loop, u = r: no tracking error (r is the drive)".to_owned()
+        } else {
+            format!(
+                "max |e| = {}{eu}, mean |e| = {}{eu}, RMS e = {}{eu}",
+                significant(t.max_abs_error),
+                significant(t.mean_abs_error),
+                significant(t.rms_error)
+            )
+        };
         format!(
             "experiment {name} ({mode:?}, {rate} Hz, {done}/{planned} cycles) against {src}: {end}\n\
-             tracking over t >= {ws:.4} s ({n} samples): max |e| = {max}{eu}, mean |e| = {mean}{eu}, \
-             RMS e = {rms}{eu}, peak |u| = {pu}{uu} (whole run {pur}{uu}){settle}\n\
+             tracking over t >= {ws:.4} s ({n} samples): {errors}, \
+             peak |u| = {pu}{uu} (whole run {pur}{uu}){settle}\n\
              missed samples {missed}, overruns {over}, late replies {late}, refused replies {refused}, \
              telemetry dropped {td}\n{rec}{table}",
             name = self.experiment,
@@ -321,9 +354,6 @@ impl RunSummary {
             src = if self.io_source.is_empty() { "?" } else { &self.io_source },
             ws = t.window_start_s,
             n = t.samples,
-            max = significant(t.max_abs_error),
-            mean = significant(t.mean_abs_error),
-            rms = significant(t.rms_error),
             pu = significant(t.peak_abs_u),
             pur = significant(t.peak_abs_u_run),
             settle = match (t.settling_band, t.settling_time_s) {
@@ -431,6 +461,54 @@ pub(crate) mod tests {
         assert_eq!(back.tracking.peak_abs_u, 1.0);
         let v: serde_json::Value = serde_json::from_str(&json).unwrap();
         assert!(v["tracking"]["max_abs_error"].is_null());
+    }
+
+    #[test]
+    fn an_open_loop_without_an_inverse_reports_no_tracking_error() {
+        let text = DEFAULT_EXPERIMENT
+            .lines()
+            .take_while(|l| !l.starts_with("[controller]"))
+            .collect::<Vec<_>>()
+            .join("\n")
+            + "\n[controller]\nkind = \"open-loop\"\n";
+        let exp = Experiment::parse(&text, "open").unwrap();
+        let m = Metrics {
+            n: 5,
+            max_abs_error: 99.9,
+            mean_abs_error: 50.0,
+            rms_error: 60.0,
+            peak_abs_u: 100.0,
+        };
+        use shm_schema::*;
+        let channels = |position_unit| {
+            ChannelMap::check(
+                "READY",
+                &[ChannelInfo::new(ROLE_POSITION, position_unit, "y")],
+                &[ChannelInfo::new(ROLE_DRIVE, UNIT_VOLT, "u")],
+            )
+            .unwrap()
+        };
+        let mut o = outcome(m);
+        // A plant driven in volts and measured in metres: r is the drive.
+        o.io_channels = Some(channels(UNIT_METRE));
+        let s = RunSummary::new(&exp, &o, RtState::default(), 0);
+        assert!(s.tracking.reference_is_drive);
+        assert!(s.tracking.max_abs_error.is_nan());
+        assert_eq!(s.tracking.peak_abs_u, 100.0);
+        let r = s.report();
+        assert!(r.contains("no tracking error (r is the drive)"), "{r}");
+        assert!(!r.contains("max |e|"), "{r}");
+        let v: serde_json::Value = serde_json::to_value(&s).unwrap();
+        assert!(v["tracking"]["max_abs_error"].is_null());
+        // Without the channels' units nothing says r is not a position: the figures stay.
+        let s = RunSummary::new(&exp, &outcome(m), RtState::default(), 0);
+        assert!(!s.tracking.reference_is_drive);
+        assert_eq!(s.tracking.max_abs_error, 99.9);
+        // A closed loop keeps its figures.
+        let s = summary(m);
+        assert!(!s.tracking.reference_is_drive);
+        assert_eq!(s.tracking.max_abs_error, 99.9);
+        assert!(s.report().contains("max |e| = 99.9000"), "{}", s.report());
     }
 
     #[test]

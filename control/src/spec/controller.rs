@@ -527,6 +527,13 @@ impl ChenAddSpec {
 }
 
 impl ControllerSpec {
+    /// Whether `r` is a position that `y` is to follow, so that `e = r − y` means
+    /// something: not for an open loop without an inverse, whose reference is the drive
+    /// itself (volts against a position in µm or m).
+    pub fn tracks_reference(&self) -> bool {
+        !matches!(self, Self::OpenLoop(OpenLoopSpec { inverse: None, .. }))
+    }
+
     /// Builds the controller for sample period `ts`, wrapped in output limits if any.
     pub fn build(&self, ts: f64) -> Result<Box<dyn Controller>, ParamError> {
         self.build_inner(ts).map_err(|e| e.within("controller"))
