@@ -308,7 +308,7 @@ async function loadRuns() {
       <td class="${r.fault ? 'bad' : ''}">${esc(r.end || 'no summary yet (still running?)')}</td>
       <td>${esc(r.cycles_done ?? '–')} / ${esc(r.cycles_planned ?? '–')}</td>
       <td>${esc(r.missed_samples ?? '–')} / ${esc(r.overruns ?? '–')}</td>
-      <td>${fmt(r.max_abs_error)} µm</td>
+      <td>${r.reference_is_drive ? '– (open loop: r is the drive)' : `${fmt(r.max_abs_error)} ${esc(r.position_unit || 'µm')}`}</td>
       <td>${report ? `<a href="${href(report.path)}" target="_blank">report</a> ` : ''}${pngs.map((f) => `<a href="${href(f.path)}" target="_blank">${esc(f.path)}</a>`).join(' ')}
       <details><summary>${r.files.length} files</summary>${files}</details></td></tr>`;
   });

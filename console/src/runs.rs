@@ -60,10 +60,27 @@ fn run_entry(dir: &Path) -> Value {
         "missed_samples": s["missed_samples"],
         "overruns": s["overruns"],
         "max_abs_error": s["tracking"]["max_abs_error"],
+        "reference_is_drive": s["tracking"]["reference_is_drive"],
+        "position_unit": position_unit(&s),
         "end": if s.is_null() { Value::Null } else { Value::String(describe_end(&s["end"])) },
         "fault": s["fault"],
         "files": files,
     })
+}
+
+/// The unit the run's I/O process declared for the position (µm when it declared none,
+/// as before channels had units).
+fn position_unit(s: &Value) -> String {
+    s["io_channels"]
+        .as_array()
+        .and_then(|cs| {
+            cs.iter()
+                .find(|c| c["role"] == "position")
+                .and_then(|c| c["unit"].as_str())
+                .filter(|u| !u.is_empty())
+        })
+        .unwrap_or("µm")
+        .to_owned()
 }
 
 fn collect_files(dir: &Path, prefix: &str, out: &mut Vec<Value>, depth: u32) {
@@ -206,5 +223,15 @@ mod tests {
             .collect();
         assert!(files.contains(&"plots/y.png".to_owned()), "{files:?}");
         let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_runs_position_unit_comes_from_its_channels() {
+        let s = serde_json::json!({"io_channels": [
+            {"direction": "input", "role": "position", "unit": "m"},
+            {"direction": "output", "role": "drive", "unit": "V"},
+        ]});
+        assert_eq!(position_unit(&s), "m");
+        assert_eq!(position_unit(&serde_json::json!({})), "µm");
     }
 }
