@@ -215,8 +215,13 @@ fn default_on_peer_lost() -> OnPeerLost {
 }
 
 impl DaemonConfig {
-    /// Parses and validates `text`; `origin` names it in errors.
+    /// Parses and validates `text`; `origin` names it in errors, with the line of the
+    /// refused key where the text has it.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::parse_unlocated(text, origin).map_err(|e| e.locate(text))
+    }
+
+    fn parse_unlocated(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: DaemonConfig = parse(text, origin)?;
         shm_schema::ServiceNames::new(&cfg.rig)
             .map_err(|e| invalid(origin, "rig", e.to_string()))?;

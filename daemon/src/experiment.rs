@@ -379,8 +379,13 @@ pub struct Prepared {
 }
 
 impl Experiment {
-    /// Parses and validates `text`; `origin` names it in errors.
+    /// Parses and validates `text`; `origin` names it in errors, with the line of the
+    /// refused key where the text has it.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::parse_unlocated(text, origin).map_err(|e| e.locate(text))
+    }
+
+    fn parse_unlocated(text: &str, origin: &str) -> Result<Self, ConfigError> {
         if text.len() > MAX_EXPERIMENT_BYTES {
             return Err(ConfigError::Read {
                 origin: origin.to_owned(),

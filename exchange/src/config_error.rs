@@ -69,6 +69,25 @@ impl ConfigError {
         }
     }
 
+    /// The same error with the line of its key in `text` filled in, where the error names
+    /// a key that the text has (a refused default names none).
+    pub fn locate(self, text: &str) -> Self {
+        match self {
+            Self::Invalid {
+                origin,
+                line: 0,
+                key,
+                detail,
+            } => Self::Invalid {
+                line: key_line(text, &key).unwrap_or(0),
+                origin,
+                key,
+                detail,
+            },
+            other => other,
+        }
+    }
+
     /// The dotted key of an [`ConfigError::Invalid`], for tests and for tools that point at it.
     pub fn key(&self) -> Option<&str> {
         match self {
@@ -76,6 +95,38 @@ impl ConfigError {
             _ => None,
         }
     }
+}
+
+/// The 1-based line of the value at the dotted `key` (`rate_hz`, `controller.kp`,
+/// `reference.amplitudes[2]`, `output[0].safe`) in the TOML `text`, if it is there.
+pub fn key_line(text: &str, key: &str) -> Option<usize> {
+    use toml::de::{DeTable, DeValue};
+    let root = DeTable::parse(text).ok()?;
+    let mut table = root.get_ref();
+    let mut span = None;
+    let mut parts = key.split('.').peekable();
+    while let Some(part) = parts.next() {
+        let (name, index) = match part.split_once('[') {
+            Some((n, rest)) => (n, Some(rest.strip_suffix(']')?.parse::<usize>().ok()?)),
+            None => (part, None),
+        };
+        let mut value = table.get(name)?;
+        if let Some(i) = index {
+            let DeValue::Array(a) = value.get_ref() else {
+                return None;
+            };
+            value = a.get(i)?;
+        }
+        span = Some(value.span());
+        if parts.peek().is_some() {
+            let DeValue::Table(t) = value.get_ref() else {
+                return None;
+            };
+            table = t;
+        }
+    }
+    let start = span?.start.min(text.len());
+    Some(text[..start].matches('\n').count() + 1)
 }
 
 /// The text of a configuration file and the name its errors give it: the file at `path`,
@@ -115,6 +166,37 @@ mod tests {
         assert_eq!(e.key(), Some("io.safe_output"));
         let e = ConfigError::parse("x.toml", "TOML parse error at line 3\n");
         assert_eq!(e.to_string(), "x.toml: TOML parse error at line 3");
+    }
+
+    #[test]
+    fn a_refused_key_is_found_on_its_line() {
+        let text = "name = \"x\"\nrate_hz = -1.0\n\n[controller]\nkind = \"pi-ff\"\nkp = -3.0\n\n\
+                    [reference]\namplitudes = [\n  1.0,\n  2.0,\n]\n\n[[output]]\nsafe = 0.0\n\n\
+                    [[output]]\nsafe = 200.0\n";
+        for (key, line) in [
+            ("rate_hz", Some(2)),
+            ("controller.kp", Some(6)),
+            ("reference.amplitudes[1]", Some(11)),
+            ("output[1].safe", Some(18)),
+            ("controller.ki", None),
+            ("output[2].safe", None),
+            ("name.x", None),
+        ] {
+            assert_eq!(key_line(text, key), line, "{key}");
+        }
+        let e = ConfigError::invalid("exp.toml", "controller.kp", "must be >= 0, got -3");
+        assert_eq!(
+            e.locate(text).to_string(),
+            "exp.toml:6: controller.kp: must be >= 0, got -3"
+        );
+        // An absent key keeps no line; a line already known is kept.
+        let e = ConfigError::invalid("exp.toml", "controller.ki", "missing");
+        assert_eq!(
+            e.locate(text).to_string(),
+            "exp.toml: controller.ki: missing"
+        );
+        let e = ConfigError::invalid_at("exp.toml", 3, "rate_hz", "bad");
+        assert_eq!(e.locate(text).to_string(), "exp.toml:3: rate_hz: bad");
     }
 
     #[test]

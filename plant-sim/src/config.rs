@@ -61,8 +61,13 @@ fn neg_big() -> f64 {
 pub use hil_exchange::ConfigError;
 
 impl SimConfig {
-    /// Parses and validates `text`; `origin` names it in errors.
+    /// Parses and validates `text`; `origin` names it in errors, with the line of the
+    /// refused key where the text has it.
     pub fn parse(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::parse_unlocated(text, origin).map_err(|e| e.locate(text))
+    }
+
+    fn parse_unlocated(text: &str, origin: &str) -> Result<Self, ConfigError> {
         let cfg: SimConfig = toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
         let invalid = |key: &str, detail: String| ConfigError::invalid(origin, key, detail);
         shm_schema::ServiceNames::new(&cfg.rig).map_err(|e| invalid("rig", e.to_string()))?;

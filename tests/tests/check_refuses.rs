@@ -1,5 +1,5 @@
-//! `hil check` and `hil run` refuse the same hostile files, by key, before any daemon
-//! sees them, and `hil check` never reads more than an experiment can be.
+//! `hil check` and `hil run` refuse the same hostile files, by key and its line, before
+//! any daemon sees them, and `hil check` never reads more than an experiment can be.
 use std::process::{Command, Stdio};
 use std::time::Instant;
 
@@ -81,6 +81,20 @@ fn hostile_experiment_files_are_refused_by_check_and_run_naming_the_key() {
             );
             // Refused by validation, not by the missing daemon.
             assert!(!out.contains("no answer"), "{row}: {out}");
+            // A refused key is pointed at: the file, the key's line, the key.
+            if !key.starts_with("at most") {
+                let leaf = key.rsplit('.').next().unwrap();
+                let at = text
+                    .lines()
+                    .position(|l| l.starts_with(&format!("{leaf} =")))
+                    .unwrap()
+                    + 1;
+                let want = format!("{}:{at}: {key}:", p.display());
+                assert!(
+                    out.contains(&want),
+                    "{row}: hil {args:?} did not say {want}:\n{out}"
+                );
+            }
         }
         fault_matrix_row(
             row,

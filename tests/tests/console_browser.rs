@@ -375,20 +375,22 @@ async fn trigger_zoom_and_upload(c: &Client, lab: &Lab) {
     )
     .unwrap();
     let bad = lab.dir.join("picked-bad.toml");
-    std::fs::write(
-        &bad,
-        PiFfSine::new("picked-bad", "realtime", 2000.0, 1.0)
-            .text()
-            .replace("frequency = 10.0", "frequency = -10.0"),
-    )
-    .unwrap();
+    let bad_text = PiFfSine::new("picked-bad", "realtime", 2000.0, 1.0)
+        .text()
+        .replace("frequency = 10.0", "frequency = -10.0");
+    let bad_line = 1 + bad_text
+        .lines()
+        .position(|l| l == "frequency = -10.0")
+        .unwrap();
+    std::fs::write(&bad, &bad_text).unwrap();
     let (text, class) = pick(c, &good, "picked: ok").await;
     assert_eq!(class, "ok", "{text}");
     let (text, class) = pick(c, &bad, "picked-bad.toml").await;
     assert_eq!(class, "bad", "{text}");
     assert!(
-        text.contains("reference.frequency") && text.contains("got -10"),
-        "the refusal names the key and the value: {text}"
+        text.contains(&format!("picked-bad.toml:{bad_line}: reference.frequency"))
+            && text.contains("got -10"),
+        "the refusal names the file, the line {bad_line}, the key and the value: {text}"
     );
     println!("picked file with a bad value: {text}");
     // A file that is not TOML: the parser's line and column.
