@@ -627,7 +627,7 @@ progress_s = 0.0
     /// Both sides come from one run, in blocks of 2 s: separate runs each calibrate their
     /// own spin margin and meet the machine in another mood, and on this kind of VM their
     /// wake-up p99s differ fifteenfold with nothing changed (0.15 to 2.4 µs over five runs
-    /// of 7.5–15 s with the console closed), which no 10 % criterion survives. Within one run the
+    /// of 7.5–30 s with the console closed), which no 10 % criterion survives. Within one run the
     /// margin is the same for both sides; each round of four blocks holds two of each, in
     /// an order that does not repeat ([`console_plan`]). A side's figure is the median of
     /// its blocks' p99s: a second of bad host lands in one block or two, and pooled it
