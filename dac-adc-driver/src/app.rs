@@ -193,7 +193,7 @@ fn run<B: Backend>(
     // itself). Started before it, BEGIN failed reproducibly (board replies later than
     // the 200 ms budget) with driver and emulator sharing core 0 at SCHED_FIFO; why
     // was not found.
-    let _log = FaultLogger::start(driver.fault_counters(), Duration::from_millis(100))
+    let log = FaultLogger::start(driver.fault_counters(), Duration::from_millis(100))
         .context("starting the fault-log thread")?;
     let ep = Endpoint::new(&config.rig, "hil-daq")?;
     let link = IoLink::open_io(&ep)?;
@@ -231,6 +231,9 @@ fn run<B: Backend>(
         Some(&mut announce),
     );
     let safe = driver.make_safe();
+    // The faults counted up to here are logged before the last line, which says how the
+    // driver left the outputs: a supervisor reading the log's end must find that.
+    drop(log);
     let gave_up = driver.gave_up();
     let why = match (hil_rt::shutdown::signal_name(), gave_up) {
         (Some(sig), _) => sig.to_owned(),
