@@ -75,13 +75,15 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
         })
         .unwrap();
         // A live view, from another process's point of view: another thread with its own
-        // node, reading from a third of the way in. Its port is opened before the run: on a
-        // loaded machine it once saw nothing, a slow open the likely cause.
+        // node, reading from a third of the way in. The run waits until its port is open:
+        // on a loaded machine the open took longer than the run, and the view saw nothing.
+        let (opened_tx, opened) = std::sync::mpsc::channel();
         let attach = live.then(|| {
             let rig = rig.clone();
             std::thread::spawn(move || {
                 let ep = Endpoint::new(&rig, "test-live").unwrap();
                 let mut sub = TelemetrySubscriber::open(&ep).unwrap();
+                opened_tx.send(()).unwrap();
                 std::thread::sleep(Duration::from_secs_f64(cycles as f64 / 30_000.0));
                 let until = std::time::Instant::now() + Duration::from_millis(300);
                 let mut got = 0u64;
@@ -94,6 +96,13 @@ fn a_realtime_cycle_with_recorder_and_live_subscriber_does_not_allocate() {
                 got
             })
         });
+        if attach.is_some() {
+            opened
+                .recv_timeout(Duration::from_secs(30))
+                .expect("the live view opened its port");
+            // The forwarder connects new subscribers every 64 rounds of ~1 ms.
+            std::thread::sleep(Duration::from_millis(150));
+        }
         let ctl = RunControl::default();
         let (out, counts) = count_in_this_thread(|| {
             run(&mut link, &mut prep, &mut feed, &ctl, &shutdown, &Monotonic)
